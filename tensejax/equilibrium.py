@@ -1,0 +1,368 @@
+"""The equilibrium engine: KKT residual (Eq. 14), damped Newton, load continuation, implicit derivatives.
+
+Model-agnostic: it sees a :class:`~tensejax.model.Model` only. Unknowns ``z = (q, lambda)`` for the
+direct problem (Sec. 3.1) and ``z = (q, lambda, u)`` for the inverse problem (Sec. 3.2, Eq. 16).
+Everything runs inside ``jit``/``vmap``: no exceptions, a :class:`Status` per point.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .model import Model
+
+
+class Status(IntEnum):
+    """Per-point outcome of a solve; ``Status(code).message`` explains it."""
+
+    CONVERGED = 0
+    MAX_STEPS = 1
+    NONFINITE = 2
+    OUTSIDE_WORKSPACE = 3
+    UNSTABLE = 4
+    CABLE_SLACK = 5
+    ACTUATOR_IN_TENSION = 6
+    FOLD = 7
+    JUMP = 8
+    INVALID_INPUT = 9
+
+    @property
+    def message(self) -> str:
+        return _MESSAGES[self]
+
+
+_MESSAGES = {
+    Status.CONVERGED: "converged to a stable equilibrium with taut cables and compressed actuators",
+    Status.MAX_STEPS: "Newton's method did not converge from the warm start",
+    Status.NONFINITE: "the iteration produced a non-finite value",
+    Status.OUTSIDE_WORKSPACE: "no reference equilibrium exists for these inputs (outside the workspace)",
+    Status.UNSTABLE: "the equilibrium lost stability (reduced Hessian not positive definite)",
+    Status.CABLE_SLACK: "a cable went slack (non-positive tension)",
+    Status.ACTUATOR_IN_TENSION: "an actuator went into tension",
+    Status.FOLD: "load continuation could not proceed: the branch folds (no nearby equilibrium)",
+    Status.JUMP: "load continuation could not proceed: the equilibrium jumps to another branch",
+    Status.INVALID_INPUT: "non-finite inputs, parameters or loads",
+}
+
+
+class Options(NamedTuple):
+    """Solver options (static: changing one recompiles).
+
+    tol: absolute tolerance on the infinity norm of the KKT residual (Eq. 14).
+    increment_steps: Newton iterations allowed per continuation increment before it is halved.
+    max_step: largest infinity-norm Newton step (keeps the iteration on its branch).
+    min_increment: smallest load-factor increment before continuation gives up (fold resolution).
+    max_correction: largest corrector move in q away from the predictor before a step counts as a jump.
+    max_trips: cap on the total number of Newton iterations and continuation decisions per point.
+    criterion: ``"exact"`` stops continuation where the reduced Hessian loses definiteness;
+        ``"paper"`` only where Newton fails or jumps (Sec. 3.3, condition 3).
+    """
+
+    tol: float = 1e-10
+    increment_steps: int = 8
+    max_step: float = 0.5
+    min_increment: float = 1e-4
+    max_correction: float = 0.3
+    max_trips: int = 400
+    criterion: str = "exact"
+
+
+class Equilibrium(NamedTuple):
+    """An equilibrium (or the last one reached) with everything a user reads off it.
+
+    Every field keeps the leading batch shape of the inputs. ``rho`` holds the actuator inputs
+    (solved for by the inverse problem), ``actuator_force`` is dEta/du (compression when positive),
+    ``load_factor`` the fraction of the loads reached by continuation (1 when converged).
+    """
+
+    x: jax.Array
+    q: jax.Array
+    lam: jax.Array
+    rho: jax.Array
+    nodes: dict
+    cable_tension: jax.Array
+    actuator_force: jax.Array
+    spring_length: jax.Array
+    residual: jax.Array
+    iterations: jax.Array
+    min_reduced_hessian_eig: jax.Array
+    stable: jax.Array
+    status: jax.Array
+    load_factor: jax.Array
+
+
+# --- the KKT system -------------------------------------------------------------------------------
+
+
+def lagrangian(model: Model, q, lam, u, params, loads):
+    """eta = U - sum f_i^T c_i + lambda^T phi (Eq. 13)."""
+    return model.energy(q, u, params, loads) + jnp.dot(lam, model.constraints(q, u, params))
+
+
+def _split(model: Model, z, theta, inverse: bool):
+    """(q, lam, u) from the unknowns z and the parameters theta = (u or x, params, loads)."""
+    n, m = model.n_q, model.n_constraints
+    u = z[n + m :] if inverse else theta[0]
+    return z[:n], z[n : n + m], u
+
+
+def kkt_residual(model: Model, inverse: bool, z, theta):
+    """F(z) = [d eta/dq ; phi] (Eq. 14), plus ``output - x`` (Eq. 16) for the inverse problem."""
+    q, lam, u = _split(model, z, theta, inverse)
+    _, params, loads = theta
+    grad_q = jax.grad(lagrangian, argnums=1)(model, q, lam, u, params, loads)
+    parts = [grad_q, model.constraints(q, u, params)]
+    if inverse:
+        parts.append(model.output(q, u, params) - theta[0])
+    return jnp.concatenate(parts)
+
+
+def reduced_hessian_min_eig(H, A):
+    """Smallest eigenvalue of Z^T H Z, Z an orthonormal basis of null(A); H = d2 eta/dq2, A = d phi/dq.
+
+    Positive means a strict local minimum of U on the constraint manifold: the general form of
+    the paper's Sec. 4.8 test (Eqs. 45-47). Both blocks are read off the KKT matrix.
+    """
+    Q, _ = jnp.linalg.qr(A.T, mode="complete")
+    Z = Q[:, A.shape[0] :]
+    return jnp.linalg.eigvalsh(Z.T @ H @ Z)[0]
+
+
+def actuator_force(model: Model, q, lam, u, params, loads):
+    """d eta/du at the equilibrium (envelope theorem): the force each actuator pushes with."""
+    return jax.grad(lagrangian, argnums=3)(model, q, lam, u, params, loads)
+
+
+def multipliers(model: Model, q, u, params, loads):
+    """Least-squares lambda for given q: argmin |dU/dq + (d phi/dq)^T lambda|."""
+    g = jax.grad(model.energy)(q, u, params, loads)
+    A = jax.jacfwd(model.constraints)(q, u, params)
+    return jnp.linalg.solve(A @ A.T, -A @ g)
+
+
+def _check(model: Model, inverse: bool, criterion: str, z, theta, J):
+    """Status of a converged point and the reduced-Hessian eigenvalue: stability (exact criterion),
+    cable tension (lambda > 0), actuator compression (d eta/du > 0). J is the KKT matrix at z."""
+    n, m = model.n_q, model.n_constraints
+    q, lam, u = _split(model, z, theta, inverse)
+    _, params, loads = theta
+    eig = reduced_hessian_min_eig(J[:n, :n], J[n : n + m, :n])
+    force = actuator_force(model, q, lam, u, params, loads)
+    status = jnp.where(jnp.all(force > 0), Status.CONVERGED, Status.ACTUATOR_IN_TENSION)
+    status = jnp.where(jnp.all(lam > 0), status, Status.CABLE_SLACK)
+    if criterion == "exact":
+        status = jnp.where(eig > 0, status, Status.UNSTABLE)
+    return status, eig
+
+
+# --- continuation: one Newton iteration or one decision per trip ----------------------------------
+
+
+def _lerp(a, b, t):
+    return jax.tree.map(lambda x, y: x + t * (y - x), a, b)
+
+
+def linearise(fun, z, theta0, theta1, t):
+    """F, dF/dz (the KKT matrix J) and dF/dt at load factor t, from one forward Jacobian."""
+
+    def f(w):
+        F = fun(w[:-1], _lerp(theta0, theta1, w[-1]))
+        return F, F
+
+    Jt, F = jax.jacfwd(f, has_aux=True)(jnp.append(z, t))
+    return F, Jt[:, :-1], Jt[:, -1]
+
+
+class _Trip(NamedTuple):
+    z: jax.Array  # current Newton iterate at load factor t_try
+    z_acc: jax.Array  # last accepted equilibrium
+    zdot_acc: jax.Array  # tangent dz/dt there
+    z_pred: jax.Array  # predictor of the current increment
+    t_acc: jax.Array
+    t_try: jax.Array
+    dt: jax.Array
+    k: jax.Array  # Newton iterations in this increment
+    trips: jax.Array
+    iterations: jax.Array
+    status: jax.Array
+    done: jax.Array
+    started: jax.Array  # whether the reference point (t = 0) has been accepted
+
+
+def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options):
+    """Follow the equilibrium from theta0 (where z0 is one) to theta1 along theta(t) = lerp, t in [0, 1].
+
+    A flat state machine, one Newton iteration or one decision per trip (so a batch costs the largest
+    total iteration count, not products of nested maxima): Newton corrects the iterate at t_try;
+    once converged, the point is accepted if it is near its tangent predictor (no jump) and
+    admissible (stable for the exact criterion, cables taut, actuators compressed), and the increment
+    doubles; otherwise, or after ``increment_steps`` iterations, the increment halves, down to
+    ``min_increment``. Returns ``(z, t, status, iterations)``: the last accepted equilibrium, its load
+    factor, and why it stopped when ``t < 1``.
+    """
+    fun = partial(kkt_residual, model, inverse)
+    n = model.n_q
+
+    def body(s: _Trip) -> _Trip:
+        F, J, dFdt = linearise(fun, s.z, theta0, theta1, s.t_try)
+        sol = jnp.linalg.solve(J, -jnp.stack([F, dFdt], axis=1))
+        dz, zdot = sol[:, 0], sol[:, 1]
+        r = jnp.max(jnp.abs(F))
+        conv = r <= opts.tol
+        check, _ = _check(model, inverse, opts.criterion, s.z, _lerp(theta0, theta1, s.t_try), J)
+        jump = s.started & (jnp.max(jnp.abs(s.z[:n] - s.z_pred[:n])) > opts.max_correction)
+        reason = jnp.where(jump, Status.JUMP, check)
+        accept = conv & (reason == Status.CONVERGED)
+        fail = (conv & ~accept) | (~conv & ((s.k >= opts.increment_steps) | ~jnp.isfinite(r)))
+        fail_reason = jnp.where(conv, reason, jnp.where(s.started, Status.FOLD, Status.MAX_STEPS))
+
+        t_acc = jnp.where(accept, s.t_try, s.t_acc)
+        z_acc = jnp.where(accept, s.z, s.z_acc)
+        zdot_acc = jnp.where(accept, zdot, s.zdot_acc)
+        finished = accept & (s.t_try >= 1.0)
+        dt = jnp.where(accept, jnp.where(s.started, 2.0 * s.dt, s.dt), jnp.where(fail, 0.5 * s.dt, s.dt))
+        dt = jnp.minimum(dt, 1.0 - t_acc)
+        gave_up = fail & (~s.started | (0.5 * s.dt < opts.min_increment))
+        new_increment = accept | fail
+        t_try = jnp.where(dt >= 1.0 - t_acc, 1.0, t_acc + dt)
+        z_pred = z_acc + (t_try - t_acc) * zdot_acc
+        step = dz * jnp.minimum(1.0, opts.max_step / jnp.max(jnp.abs(dz)))
+        return _Trip(
+            z=jnp.where(new_increment, z_pred, s.z + step),
+            z_acc=z_acc,
+            zdot_acc=zdot_acc,
+            z_pred=jnp.where(new_increment, z_pred, s.z_pred),
+            t_acc=t_acc,
+            t_try=jnp.where(new_increment, t_try, s.t_try),
+            dt=dt,
+            k=jnp.where(new_increment, 0, s.k + 1),
+            trips=s.trips + 1,
+            iterations=s.iterations + jnp.where(new_increment, 0, 1),
+            status=jnp.where(gave_up, fail_reason, jnp.where(finished, Status.CONVERGED, s.status)),
+            done=gave_up | finished,
+            started=s.started | accept,
+        )
+
+    zero = jnp.zeros(())
+    init = _Trip(
+        z=z0,
+        z_acc=z0,
+        zdot_acc=jnp.zeros_like(z0),
+        z_pred=z0,
+        t_acc=zero,
+        t_try=zero,
+        dt=jnp.ones(()),
+        k=0,
+        trips=0,
+        iterations=0,
+        status=jnp.asarray(Status.MAX_STEPS, jnp.int32),
+        done=False,
+        started=False,
+    )
+    s = jax.lax.while_loop(lambda s: ~s.done & (s.trips < opts.max_trips), body, init)
+    return s.z_acc, s.t_acc, s.status, s.iterations
+
+
+# --- implicit differentiation ---------------------------------------------------------------------
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0,))
+def implicit(residual, z, theta):
+    """Return the root z of residual(., theta) with derivatives from the implicit function theorem:
+    dz = -J^{-1} (dF/dtheta) dtheta with J = dF/dz (Eq. 14's Jacobian, the KKT matrix).
+
+    ``z`` must already be a root; its own tangent is ignored. Forward and reverse mode both work
+    (the linear solve is transposable), and so do higher orders, since the rule re-enters itself.
+    """
+    return z
+
+
+@implicit.defjvp
+def _implicit_jvp(residual, primals, tangents):
+    z, theta = primals
+    z = implicit(residual, z, theta)
+    J = jax.jacfwd(residual)(z, theta)
+    _, rhs = jax.jvp(lambda th: residual(z, th), (theta,), (tangents[1],))
+    return z, -jnp.linalg.solve(J, rhs)
+
+
+# --- direct and inverse problems for one point ----------------------------------------------------
+
+
+def _finite(tree):
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree.leaves(tree)]))
+
+
+def _equilibrium(model: Model, inverse: bool, z0, ok, theta, opts: Options) -> Equilibrium:
+    _, params, loads = theta
+    params0, loads0 = model.reference(params, loads)
+    theta0 = (theta[0], params0, loads0)
+    finite = _finite(theta)
+    z0 = jnp.where(ok & finite, z0, jnp.nan)
+    stop = jax.lax.stop_gradient
+    z, t, status, it = continuation(model, inverse, z0, stop(theta0), stop(theta), opts)
+    fun = partial(kkt_residual, model, inverse)
+    z = implicit(fun, stop(z), theta)
+    # the last equilibrium reached lies at load factor t: describe it there
+    theta_t = _lerp(theta0, theta, stop(t))
+    q, lam, u = _split(model, z, theta_t, inverse)
+    _, params_t, loads_t = theta_t
+    F, J, _ = linearise(fun, z, theta0, theta, stop(t))
+    _, eig = _check(model, inverse, opts.criterion, z, theta_t, J)
+    force = actuator_force(model, q, lam, u, params_t, loads_t)
+    residual = jnp.max(jnp.abs(F))
+    status = jnp.where(ok, status, Status.OUTSIDE_WORKSPACE)
+    status = jnp.where(finite, status, Status.INVALID_INPUT)
+    status = jnp.where(jnp.all(jnp.isfinite(z)) | ~finite | ~ok, status, Status.NONFINITE)
+    nan = jnp.where(ok & finite, 1.0, jnp.nan)
+    info = model.describe(q, lam, u, params_t)
+    return Equilibrium(
+        x=model.output(q, u, params_t) * nan,
+        q=q * nan,
+        lam=lam * nan,
+        rho=u * nan,
+        nodes=jax.tree.map(lambda a: a * nan, info["nodes"]),
+        cable_tension=info["cable_tension"] * nan,
+        actuator_force=force * nan,
+        spring_length=info["spring_length"] * nan,
+        residual=residual * nan,
+        iterations=it,
+        min_reduced_hessian_eig=eig * nan,
+        stable=(eig > 0) & ok & finite,
+        status=status.astype(jnp.int32),
+        load_factor=t * nan,
+    )
+
+
+def solve_direct(model: Model, u, params, loads, opts: Options = Options(), u_start=None) -> Equilibrium:
+    """Direct static problem (Sec. 3.1) at one input u: minimise eta over q subject to phi = 0.
+
+    Starts from the model's exact reference equilibrium at u, or, with ``u_start``, follows the
+    reference equilibrium along the straight actuator path from u_start to u (the paper's
+    continuation), then ramps gravity and loads (Sec. 3.1).
+    """
+    p0, l0 = model.reference(params, loads)
+    q0, ok = model.warm_start(u if u_start is None else u_start, params)
+    u0 = u if u_start is None else u_start
+    z0 = jnp.concatenate([q0, multipliers(model, q0, u0, p0, l0)])
+    if u_start is not None:
+        z0 = jnp.where(ok, z0, jnp.nan)
+        z0, t, status, _ = continuation(model, False, z0, (u_start, p0, l0), (u, p0, l0), opts)
+        ok = ok & (status == Status.CONVERGED)
+    return _equilibrium(model, False, z0, ok, (u, params, loads), opts)
+
+
+def solve_inverse(model: Model, x, params, loads, opts: Options = Options()) -> Equilibrium:
+    """Inverse static problem (Sec. 3.2) at one pose x: Eq. 14 with the output constraint Eq. 16,
+    unknowns (q, lambda, u), warm-started by the model's closed-form inverse."""
+    u0, ok_u = model.inverse_warm_start(x, params)
+    q0, ok_q = model.warm_start(u0, params)
+    p0, l0 = model.reference(params, loads)
+    lam0 = multipliers(model, q0, u0, p0, l0)
+    z0 = jnp.concatenate([q0, lam0, u0])
+    return _equilibrium(model, True, z0, ok_u & ok_q, (x, params, loads), opts)

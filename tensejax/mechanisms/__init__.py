@@ -1,0 +1,1 @@
+"""Mechanism models: pure energy, constraint and output functions that the engine solves."""

@@ -1,0 +1,176 @@
+"""The 3-PUPS spatial tensegrity mechanism (Arsenault & Gosselin, Sec. 2 and 3).
+
+Everything here is a pure function of pytrees. Generalised coordinates (Eq. 9)
+
+    q = [xi1, xi2, xi3, alpha1, beta1, alpha2, beta2, alpha3, beta3],
+
+inputs ``rho = [rho1, rho2, rho3]`` (Eq. 8), external loads as a :class:`Loads` pytree.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..model import Model
+from . import pups3_closed as closed
+
+SQRT3 = 3.0**0.5
+GAMMA = 2.0 * jnp.pi / 3.0  # angle between the passive prismatic joints (Fig. 2b)
+
+
+class Params(NamedTuple):
+    """Design parameters; every leaf is differentiable.
+
+    K: transversal spring stiffness; base springs have ``base_ratio * K`` (Sec. 2: sqrt(3)/3).
+    L: cable length. m: mass of each actuator sleeve and core. g: gravity. Lp: sleeve/core length
+    (Eq. 5; it cancels from the energy when sleeve and core weigh the same).
+    """
+
+    K: float = 1.0
+    L: float = 0.5**0.5
+    m: float = 0.0
+    g: float = 9.81
+    Lp: float = 1.0
+    base_ratio: float = SQRT3 / 3.0
+
+
+class Loads(NamedTuple):
+    """External loads: ``forces[i]`` acts on node C_i (Eq. 13); ``tripod`` at the tripod apex (Sec. 3.3)."""
+
+    forces: jax.Array
+    tripod: jax.Array
+
+
+def zero_loads() -> Loads:
+    return Loads(forces=jnp.zeros((3, 3)), tripod=jnp.zeros(3))
+
+
+def base_nodes(xi: jax.Array) -> jax.Array:
+    """Positions a_i of the base nodes A_i on the passive prismatic joints (Eq. 2), shape (3, 3)."""
+    s, c = jnp.sin(GAMMA / 2), jnp.cos(GAMMA / 2)
+    zero = jnp.zeros_like(xi[0])
+    return jnp.stack(
+        [
+            jnp.stack([-xi[0] * s, -xi[0] * c, zero]),
+            jnp.stack([xi[1] * s, -xi[1] * c, zero]),
+            jnp.stack([zero, xi[2], zero]),
+        ]
+    )
+
+
+def actuator_axes(alpha: jax.Array, beta: jax.Array) -> jax.Array:
+    """Unit vectors e_i along the actuators from XZ Euler angles (Eq. 3), shape (3, 3)."""
+    return jnp.stack([-jnp.sin(beta), jnp.cos(alpha) * jnp.cos(beta), jnp.sin(alpha) * jnp.cos(beta)], axis=-1)
+
+
+def nodes(q: jax.Array, rho: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Base nodes A (Eq. 2) and effector nodes C = A + rho e (Eq. 4), each (3, 3) with rows i."""
+    a = base_nodes(q[:3])
+    e = actuator_axes(q[3::2], q[4::2])
+    return a, a + rho[:, None] * e
+
+
+def spring_lengths(q: jax.Array, rho: jax.Array) -> jax.Array:
+    """Lengths l_1..l_6 of the base springs A_iA_{i+1} and transversal springs A_{i+1}C_i (Eq. 12)."""
+    a, c = nodes(q, rho)
+    a_next = jnp.roll(a, -1, axis=0)
+    return jnp.concatenate([jnp.linalg.norm(a_next - a, axis=1), jnp.linalg.norm(c - a_next, axis=1)])
+
+
+def tripod_apex(c: jax.Array, L: jax.Array) -> jax.Array:
+    """Apex T of the tripod of three struts of length L on C1, C2, C3 (Sec. 3.3).
+
+    ``T = centroid(c) + L sqrt(2/3) n`` with n the unit normal of C1C2C3 pointing away from the base.
+    """
+    n = jnp.cross(c[1] - c[0], c[2] - c[0])
+    n = n / jnp.linalg.norm(n)
+    return jnp.mean(c, axis=0) + L * (2.0 / 3.0) ** 0.5 * n
+
+
+def energy(q: jax.Array, rho: jax.Array, params: Params, loads: Loads) -> jax.Array:
+    """Potential energy U (Eq. 11) minus the work of the external loads (Eq. 13, and the tripod force).
+
+    Zero-free-length springs: base springs ``base_ratio * K`` and transversal springs K. Gravity acts
+    on the sleeve and core of each actuator, whose centres sum to ``2 a_i + rho_i e_i`` (Eq. 5).
+    """
+    a, c = nodes(q, rho)
+    a_next = jnp.roll(a, -1, axis=0)
+    base = jnp.sum((a_next - a) ** 2)
+    transversal = jnp.sum((c - a_next) ** 2)
+    springs = 0.5 * params.K * (params.base_ratio * base + transversal)
+    gravity = params.m * params.g * jnp.sum(2.0 * a[:, 2] + (c - a)[:, 2])
+    work = jnp.sum(loads.forces * c) + jnp.dot(loads.tripod, tripod_apex(c, params.L))
+    return springs + gravity - work
+
+
+def constraints(q: jax.Array, rho: jax.Array, params: Params) -> jax.Array:
+    """Cable-length constraints phi_i = |c_i - c_{i+1}|^2 - L^2 (Eq. 10)."""
+    _, c = nodes(q, rho)
+    return jnp.sum((c - jnp.roll(c, -1, axis=0)) ** 2, axis=1) - params.L**2
+
+
+def output(q: jax.Array, rho: jax.Array) -> jax.Array:
+    """Effector position x = centroid of C1, C2, C3 (Eq. 15)."""
+    return jnp.mean(nodes(q, rho)[1], axis=0)
+
+
+def closed_form_q(rho: jax.Array, L: jax.Array) -> jax.Array:
+    """Unloaded equilibrium q from the closed form of Sec. 4.1 (Eqs. 19-25): xi_i = sqrt(3)L/3,
+    a pure translation x of the effector with C_i = x + Q_e s'_i."""
+    x = closed.direct(rho, L)
+    a = closed.effector_points(L)  # a_i = s'_i (Sec. 4.1)
+    c = x + closed.effector_points(L) @ closed.rotation().T
+    e = (c - a) / rho[:, None]
+    beta = -jnp.arcsin(jnp.clip(e[:, 0], -1.0, 1.0))
+    alpha = jnp.arctan2(e[:, 2], e[:, 1])
+    xi = jnp.full(3, SQRT3 * L / 3.0)
+    return jnp.concatenate([xi, jnp.stack([alpha, beta], axis=1).reshape(-1)])
+
+
+def warm_start(rho: jax.Array, params: Params) -> tuple[jax.Array, jax.Array]:
+    """Closed-form unloaded q and whether it exists (rho_i > 0, S1 > 0: inside the workspace)."""
+    ok = jnp.all(rho > 0) & (closed.S1(rho, params.L) > 0) & jnp.all(jnp.isfinite(rho))
+    safe = jnp.where(ok, rho, closed.inverse(jnp.array([0.0, 0.0, 2.0]), params.L))
+    return closed_form_q(safe, params.L), ok
+
+
+def inverse_warm_start(x: jax.Array, params: Params) -> tuple[jax.Array, jax.Array]:
+    """Closed-form actuator lengths for a target x (Eqs. 26-28) and whether x is usable (z > 0)."""
+    ok = (x[2] > 0) & jnp.all(jnp.isfinite(x))
+    return closed.inverse(jnp.where(ok, x, jnp.array([0.0, 0.0, 2.0])), params.L), ok
+
+
+def reference(params: Params, loads: Loads) -> tuple[Params, Loads]:
+    """The problem whose equilibrium the closed form gives exactly: no gravity, no loads, and the
+    paper's base-spring ratio. Load continuation starts here (Sec. 3.1)."""
+    return params._replace(
+        m=jnp.zeros_like(params.m), base_ratio=jnp.full_like(params.base_ratio, SQRT3 / 3.0)
+    ), jax.tree.map(jnp.zeros_like, loads)
+
+
+def describe(q: jax.Array, lam: jax.Array, rho: jax.Array, params: Params) -> dict:
+    """Quantities a user reads off an equilibrium: nodes, cable tensions 2 lambda_i L (Eq. 40 gives
+    sqrt(3)KL/3 unloaded) and spring lengths (Eq. 12)."""
+    a, c = nodes(q, rho)
+    return {
+        "nodes": {"A": a, "C": c},
+        "cable_tension": 2.0 * lam * params.L,
+        "spring_length": spring_lengths(q, rho),
+    }
+
+
+MODEL = Model(
+    n_q=9,
+    n_constraints=3,
+    n_inputs=3,
+    energy=energy,
+    constraints=constraints,
+    output=lambda q, rho, params: output(q, rho),
+    warm_start=warm_start,
+    inverse_warm_start=inverse_warm_start,
+    reference=reference,
+    describe=describe,
+)

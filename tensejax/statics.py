@@ -1,0 +1,140 @@
+"""Direct and inverse static problems of the 3-PUPS (Sec. 3.1, 3.2), batched and differentiable.
+
+``solve`` and ``inverse`` accept any leading batch shape, validate what can be validated before
+tracing, and return an :class:`~tensejax.equilibrium.Equilibrium` with a status per point.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .batch import DEFAULT_CHUNK, broadcast_leaves, map_batched
+from .equilibrium import Equilibrium, Options, Status, solve_direct, solve_inverse
+from .mechanisms.pups3 import MODEL, Loads, Params
+
+
+def _concrete(a) -> bool:
+    return not isinstance(a, jax.core.Tracer)
+
+
+def validate_params(params: Params) -> Params:
+    """Check parameter values a user can get wrong; raise ValueError with a sentence to act on."""
+    if not isinstance(params, Params):
+        raise ValueError(f"params must be tensejax.Params, got {type(params).__name__}")
+    rules = {"K": "> 0", "L": "> 0", "Lp": "> 0", "m": ">= 0", "g": "finite", "base_ratio": "> 0"}
+    for name, rule in rules.items():
+        value = getattr(params, name)
+        if not _concrete(value):
+            continue
+        v = np.asarray(value, dtype=float)
+        ok = np.isfinite(v) & {"> 0": v > 0, ">= 0": v >= 0, "finite": True}[rule]
+        if not np.all(ok):
+            raise ValueError(f"parameter {name} must be finite and {rule}, got {value}")
+    return params
+
+
+def _loads(forces, tripod) -> Loads:
+    forces = jnp.zeros((3, 3)) if forces is None else jnp.asarray(forces, dtype=float)
+    tripod = jnp.zeros(3) if tripod is None else jnp.asarray(tripod, dtype=float)
+    if forces.shape[-2:] != (3, 3):
+        raise ValueError(f"forces must have shape (..., 3, 3) (node i, component), got {forces.shape}")
+    if tripod.shape[-1:] != (3,):
+        raise ValueError(f"tripod must have shape (..., 3), got {tripod.shape}")
+    return Loads(forces, tripod)
+
+
+def _prepare(points, name, params, forces, tripod):
+    points = jnp.asarray(points, dtype=float)
+    if points.ndim == 0 or points.shape[-1] != 3:
+        raise ValueError(f"{name} must have shape (..., 3), got {points.shape}")
+    params = validate_params(params)
+    params = Params(*(jnp.asarray(v, dtype=float) for v in params))
+    loads = _loads(forces, tripod)
+    shape = jnp.broadcast_shapes(
+        points.shape[:-1], loads.forces.shape[:-2], loads.tripod.shape[:-1], *(jnp.shape(v) for v in params)
+    )
+    points = jnp.broadcast_to(points, shape + (3,))
+    params = broadcast_leaves(params, shape, 0)
+    loads = broadcast_leaves(loads, shape, Loads(2, 1))
+    return points, params, loads, shape
+
+
+def _options(options: Options | None, **overrides) -> Options:
+    opts = (options or Options())._replace(**{k: v for k, v in overrides.items() if v is not None})
+    if opts.criterion not in ("exact", "paper"):
+        raise ValueError(f"criterion must be 'exact' or 'paper', got {opts.criterion!r}")
+    return opts
+
+
+def _finish(result: Equilibrium, throw: bool) -> Equilibrium:
+    if throw and _concrete(result.status):
+        bad = np.asarray(result.status) != Status.CONVERGED
+        if np.any(bad):
+            code = int(np.asarray(result.status).reshape(-1)[np.argmax(bad.reshape(-1))])
+            raise RuntimeError(
+                f"{np.sum(bad)} point(s) failed; first: {Status(code).name.lower()}: {Status(code).message}"
+            )
+    return result
+
+
+@partial(jax.jit, static_argnames=("opts", "chunk", "path"))
+def _solve(rho, params, loads, start, opts, chunk, path):
+    fn = lambda r, p, l, s: solve_direct(MODEL, r, p, l, opts, s if path else None)  # noqa: E731
+    return map_batched(fn, (rho, params, loads, start), rho.shape[:-1], chunk)
+
+
+@partial(jax.jit, static_argnames=("opts", "chunk"))
+def _inverse(x, params, loads, opts, chunk):
+    fn = lambda x, p, l: solve_inverse(MODEL, x, p, l, opts)  # noqa: E731
+    return map_batched(fn, (x, params, loads), x.shape[:-1], chunk)
+
+
+def solve(
+    rho,
+    params: Params = Params(),
+    *,
+    forces=None,
+    tripod=None,
+    start=None,
+    criterion: str | None = None,
+    tol: float | None = None,
+    options: Options | None = None,
+    chunk: int = DEFAULT_CHUNK,
+    throw: bool = False,
+) -> Equilibrium:
+    """Direct static problem (Sec. 3.1): the equilibrium for actuator lengths ``rho`` (..., 3).
+
+    forces: (..., 3, 3) forces on C1..C3 (Eq. 13); tripod: (..., 3) force at the tripod apex
+    (Sec. 3.3); gravity from ``params.m`` and ``params.g``. Warm start: the closed form of Sec. 4.1,
+    or with ``start`` (3,) the paper's actuator-path continuation from that configuration. Loads are
+    then ramped by adaptive continuation; ``criterion`` ("exact" or "paper") decides whether loss of
+    stability stops it. Differentiable (forward and reverse) in rho, every Params leaf and the loads.
+    """
+    rho, params, loads, shape = _prepare(rho, "rho", params, forces, tripod)
+    opts = _options(options, criterion=criterion, tol=tol)
+    path = start is not None
+    start = jnp.broadcast_to(jnp.asarray(rho if start is None else start, dtype=float), rho.shape)
+    return _finish(_solve(rho, params, loads, start, opts, chunk, path), throw)
+
+
+def inverse(
+    x,
+    params: Params = Params(),
+    *,
+    forces=None,
+    tripod=None,
+    criterion: str | None = None,
+    tol: float | None = None,
+    options: Options | None = None,
+    chunk: int = DEFAULT_CHUNK,
+    throw: bool = False,
+) -> Equilibrium:
+    """Inverse static problem (Sec. 3.2): actuator lengths ``rho`` and equilibrium that put the
+    effector at ``x`` (..., 3) under the given loads (Eqs. 14 and 16), warm-started by Eqs. 26-28."""
+    x, params, loads, shape = _prepare(x, "x", params, forces, tripod)
+    opts = _options(options, criterion=criterion, tol=tol)
+    return _finish(_inverse(x, params, loads, opts, chunk), throw)
