@@ -96,6 +96,58 @@ class Equilibrium(NamedTuple):
     load_factor: jax.Array
 
 
+# --- small dense linear algebra, unrolled ---------------------------------------------------------
+# Written with static slices and elementwise jnp ops over a static size, so that vmap turns them into
+# structure-of-arrays code along the batch axis: no LAPACK custom call (getrf, geqrf, syevd) runs
+# inside the continuation loop, where batched custom calls are slow and wedged the XLA CPU runtime.
+
+
+def lu_solve(M, B):
+    """Solve M X = B (M n x n, B n x r) by Gaussian elimination with partial pivoting."""
+    n = M.shape[0]
+    W = jnp.concatenate([M, B], axis=1)
+    rows = jnp.arange(n)
+    for k in range(n - 1):
+        is_pivot = rows == k + jnp.argmax(jnp.abs(W[k:, k]))
+        pivot_row = jnp.sum(jnp.where(is_pivot[:, None], W, 0.0), axis=0)
+        W = jnp.where(is_pivot[:, None], W[k], W).at[k].set(pivot_row)
+        W = W.at[k + 1 :].add(-(W[k + 1 :, k] / W[k, k])[:, None] * W[k])
+    X = [None] * n
+    for i in reversed(range(n)):
+        acc = W[i, n:]
+        for j in range(i + 1, n):
+            acc = acc - W[i, j] * X[j]
+        X[i] = acc / W[i, i]
+    return jnp.stack(X)
+
+
+def reduced_hessian(H, A):
+    """Z^T H Z with Z an orthonormal basis of null(A) (A m x n, full row rank): Householder
+    reflections P_k turn A^T into [R; 0], and the trailing (n - m) block of P H P is Z^T H Z."""
+    n, m = A.shape[1], A.shape[0]
+    V = A.T
+    for k in range(m):
+        x = V[k:, k]
+        alpha = -jnp.where(x[0] >= 0, 1.0, -1.0) * jnp.linalg.norm(x)
+        v = jnp.zeros(n).at[k:].set(x.at[0].add(-alpha))
+        v = v / jnp.linalg.norm(v)
+        V = V - 2.0 * jnp.outer(v, v @ V)
+        H = H - 2.0 * jnp.outer(v, v @ H)
+        H = H - 2.0 * jnp.outer(H @ v, v)
+    return H[m:, m:]
+
+
+def positive_definite(S):
+    """Whether the symmetric S is positive definite: every pivot of its symmetric elimination (an
+    unpivoted LDL^T) is positive (Sylvester's criterion). Only the sign is computed, no eigenvalue."""
+    ok = jnp.asarray(True)
+    for k in range(S.shape[0]):
+        d = S[k, k]
+        ok = ok & (d > 0)
+        S = S.at[k + 1 :, k + 1 :].add(-jnp.outer(S[k + 1 :, k], S[k, k + 1 :]) / d)
+    return ok
+
+
 # --- the KKT system -------------------------------------------------------------------------------
 
 
@@ -128,9 +180,7 @@ def reduced_hessian_min_eig(H, A):
     Positive means a strict local minimum of U on the constraint manifold: the general form of
     the paper's Sec. 4.8 test (Eqs. 45-47). Both blocks are read off the KKT matrix.
     """
-    Q, _ = jnp.linalg.qr(A.T, mode="complete")
-    Z = Q[:, A.shape[0] :]
-    return jnp.linalg.eigvalsh(Z.T @ H @ Z)[0]
+    return jnp.linalg.eigvalsh(reduced_hessian(H, A))[0]
 
 
 def actuator_force(model: Model, q, lam, u, params, loads):
@@ -146,18 +196,18 @@ def multipliers(model: Model, q, u, params, loads):
 
 
 def _check(model: Model, inverse: bool, criterion: str, z, theta, J):
-    """Status of a converged point and the reduced-Hessian eigenvalue: stability (exact criterion),
-    cable tension (lambda > 0), actuator compression (d eta/du > 0). J is the KKT matrix at z."""
+    """Status of a converged point: stability (exact criterion: the reduced Hessian is positive
+    definite), cable tension (lambda > 0), actuator compression (d eta/du > 0). J is the KKT matrix at z."""
     n, m = model.n_q, model.n_constraints
     q, lam, u = _split(model, z, theta, inverse)
     _, params, loads = theta
-    eig = reduced_hessian_min_eig(J[:n, :n], J[n : n + m, :n])
     force = actuator_force(model, q, lam, u, params, loads)
     status = jnp.where(jnp.all(force > 0), Status.CONVERGED, Status.ACTUATOR_IN_TENSION)
     status = jnp.where(jnp.all(lam > 0), status, Status.CABLE_SLACK)
     if criterion == "exact":
-        status = jnp.where(eig > 0, status, Status.UNSTABLE)
-    return status, eig
+        stable = positive_definite(reduced_hessian(J[:n, :n], J[n : n + m, :n]))
+        status = jnp.where(stable, status, Status.UNSTABLE)
+    return status
 
 
 # --- continuation: one Newton iteration or one decision per trip ----------------------------------
@@ -210,11 +260,11 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
 
     def body(s: _Trip) -> _Trip:
         F, J, dFdt = linearise(fun, s.z, theta0, theta1, s.t_try)
-        sol = jnp.linalg.solve(J, -jnp.stack([F, dFdt], axis=1))
+        sol = lu_solve(J, -jnp.stack([F, dFdt], axis=1))
         dz, zdot = sol[:, 0], sol[:, 1]
         r = jnp.max(jnp.abs(F))
         conv = r <= opts.tol
-        check, _ = _check(model, inverse, opts.criterion, s.z, _lerp(theta0, theta1, s.t_try), J)
+        check = _check(model, inverse, opts.criterion, s.z, _lerp(theta0, theta1, s.t_try), J)
         jump = s.started & (jnp.max(jnp.abs(s.z[:n] - s.z_pred[:n])) > opts.max_correction)
         reason = jnp.where(jump, Status.JUMP, check)
         accept = conv & (reason == Status.CONVERGED)
@@ -222,7 +272,9 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         fail_reason = jnp.where(conv, reason, jnp.where(s.started, Status.FOLD, Status.MAX_STEPS))
 
         t_acc = jnp.where(accept, s.t_try, s.t_acc)
-        z_acc = jnp.where(accept, s.z, s.z_acc)
+        # the Newton step at a converged point is free and small: take it (quadratic polish)
+        polish = jnp.where(jnp.max(jnp.abs(dz)) < 1e-8, dz, 0.0)
+        z_acc = jnp.where(accept, s.z + polish, s.z_acc)
         zdot_acc = jnp.where(accept, zdot, s.zdot_acc)
         finished = accept & (s.t_try >= 1.0)
         dt = jnp.where(accept, jnp.where(s.started, 2.0 * s.dt, s.dt), jnp.where(fail, 0.5 * s.dt, s.dt))
@@ -313,7 +365,8 @@ def _equilibrium(model: Model, inverse: bool, z0, ok, theta, opts: Options) -> E
     q, lam, u = _split(model, z, theta_t, inverse)
     _, params_t, loads_t = theta_t
     F, J, _ = linearise(fun, z, theta0, theta, stop(t))
-    _, eig = _check(model, inverse, opts.criterion, z, theta_t, J)
+    n, m = model.n_q, model.n_constraints
+    eig = reduced_hessian_min_eig(J[:n, :n], J[n : n + m, :n])
     force = actuator_force(model, q, lam, u, params_t, loads_t)
     residual = jnp.max(jnp.abs(F))
     status = jnp.where(ok, status, Status.OUTSIDE_WORKSPACE)

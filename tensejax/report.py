@@ -1,0 +1,170 @@
+"""The paper-versus-tensejax report: one row per claim of the paper, each computed by the run that
+writes it, and the figures of ``tensejax reproduce``.
+
+A row is a dict: ``claim``, ``where`` (section / equation / figure), ``paper`` (the paper's value),
+``tensejax`` (ours), ``verdict`` (``agreed`` or ``differs``) and ``note`` (how it was computed, why it
+differs). Row functions take the shared :class:`Context` and return rows.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import closed, statics
+from .mechanisms.pups3 import Params
+
+SQRT3 = 3.0**0.5
+
+
+class Context(NamedTuple):
+    """What every row and figure shares: the paper's parameters, an output folder, a sample of
+    actuator inputs inside the workspace and their unloaded equilibria."""
+
+    params: Params
+    out: str
+    rho: np.ndarray
+    eq: object
+
+
+def context(out: str, n_sample: int = 1000, seed: int = 0) -> Context:
+    params = Params()
+    rng = np.random.default_rng(seed)
+    rho = rng.uniform(1.5, 3.0, (4 * n_sample, 3))
+    inside = np.asarray(jax.vmap(closed.S1, (0, None))(jnp.asarray(rho), params.L)) > 0
+    rho = rho[inside][:n_sample]
+    # reached by the paper's actuator-path continuation from psi_0 = [2, 2, 2] (Sec. 3.1), so the
+    # numerical equilibria are not seeded with the closed form they are compared with
+    return Context(params, out, rho, statics.solve(rho, params, start=np.full(3, 2.0)))
+
+
+def row(claim, where, paper, ours, agreed: bool, note: str) -> dict:
+    return {
+        "claim": claim,
+        "where": where,
+        "paper": paper,
+        "tensejax": ours,
+        "verdict": "agreed" if agreed else "differs",
+        "note": note,
+    }
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+# --- Sec. 4.1-4.2 and 4.7: the closed forms against the numerical equilibria ------------------------
+
+
+def rows_closed_forms(ctx: Context) -> list[dict]:
+    """Eq. 1, Sec. 4.1 (xi_i and pure translation), Eqs. 22-28, Eqs. 39-40 on the sample of ``ctx``."""
+    p = ctx.params
+    ok = np.asarray(ctx.eq.status) == 0
+    n = len(ctx.rho)
+    e = jax.tree.map(lambda a: np.asarray(a)[ok], ctx.eq)
+    rho = ctx.rho[ok]
+    A, C = e.nodes["A"], e.nodes["C"]
+    # rotation of the effector triangle relative to the base triangle about Z (Eq. 1)
+    a0, c0 = A - A.mean(axis=1, keepdims=True), C - C.mean(axis=1, keepdims=True)
+    ang = np.arctan2(a0[..., 0] * c0[..., 1] - a0[..., 1] * c0[..., 0], np.sum(a0[..., :2] * c0[..., :2], axis=-1))
+    phi_err = float(np.max(np.abs(np.angle(np.exp(1j * (ang - 5 * np.pi / 6))))))
+    tilt = float(np.max(np.abs(c0[..., 2])))
+    xi_err = float(np.max(np.abs(e.q[:, :3] - SQRT3 * p.L / 3)))
+    x_closed = np.asarray(jax.vmap(closed.direct, (0, None))(jnp.asarray(rho), p.L))
+    x_err = float(np.max(np.abs(e.x - x_closed)))
+    inv = statics.inverse(x_closed, p)
+    rho_err = float(np.max(np.abs(np.asarray(inv.rho) - rho)))
+    f_err = float(np.max(np.abs(e.actuator_force - p.K * rho)))
+    t_err = float(np.max(np.abs(e.cable_tension - SQRT3 * p.K * p.L / 3)))
+    sample = (
+        f"{n} random rho in [1.5, 3]^3 with S1 > 0, L = sqrt(2)/2, reached numerically (KKT Newton) by actuator-path "
+        f"continuation from psi_0 = [2, 2, 2]; {int(ok.sum())}/{n} converged to stable equilibria"
+    )
+    tol = 1e-9
+    return [
+        row("Rotation between base and effector triangles", "Eq. 1", "5pi/6", f"max |phi - 5pi/6| = {phi_err:.2e}",
+            phi_err < tol, sample),
+        row("xi_i = sqrt(3)L/3 and pure translation of the effector", "Sec. 4.1",
+            "xi_i = sqrt(3)L/3; C1C2C3 parallel to the base",
+            f"max |xi - sqrt(3)L/3| = {xi_err:.2e}; max out-of-plane offset {tilt:.2e}",
+            xi_err < tol and tilt < tol, sample),
+        row("Direct static problem in closed form", "Eqs. 22-25", "x(rho)", f"max |x - x_closed| = {x_err:.2e}",
+            x_err < tol, sample),
+        row("Inverse static problem in closed form", "Eqs. 26-28", "rho(x)",
+            f"max |rho_numeric - rho| = {rho_err:.2e}", rho_err < tol,
+            "numerical inverse statics (Eqs. 14 + 16) at x = x_closed(rho) on the same sample"),
+        row("Actuator forces f = K rho (compression)", "Eq. 39", "K rho_i", f"max error {f_err:.2e}",
+            f_err < tol, sample + "; force = d eta / d rho (envelope theorem)"),
+        row("Cable tensions sqrt(3)KL/3, constant", "Eq. 40", f"{SQRT3 * p.K * p.L / 3:.6f}",
+            f"max error {t_err:.2e}", t_err < tol, sample + "; tension = 2 lambda L"),
+    ]
+
+
+ROWS: list[Callable[[Context], list[dict]]] = [rows_closed_forms]
+FIGURES: list[Callable[[Context], list[str]]] = []
+
+
+def reproduce(out: str, progress=None) -> dict:
+    """Run every row and figure of the report into ``out``; return ``{"rows", "figures", "meta"}``."""
+    import datetime
+    import platform
+
+    os.makedirs(out, exist_ok=True)
+    steps = ROWS + FIGURES
+    ctx = context(out)
+    rows, figures = [], []
+    for step in steps:
+        (rows if step in ROWS else figures).extend(step(ctx))
+        if progress is not None:
+            progress.update(1)
+    meta = {
+        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {jax.devices()[0].platform}",
+        "jax": jax.__version__,
+    }
+    write_report(rows, figures, out, meta)
+    return {"rows": rows, "figures": figures, "meta": meta}
+
+
+def write_report(rows: list[dict], figures: list[str], out: str, meta: dict) -> None:
+    """``report.md`` (a table, then the notes) and ``report.json`` in ``out``."""
+    with open(os.path.join(out, "report.json"), "w") as f:
+        json.dump({"meta": meta, "rows": rows, "figures": figures}, f, indent=2, default=_json_default)
+    lines = [
+        "# tensejax versus Arsenault & Gosselin, 3-PUPS",
+        "",
+        f"Computed by `tensejax reproduce` ({meta['date']}, {meta['machine']}, jax {meta['jax']}); "
+        "every number below was computed by this run.",
+        "",
+        "| # | claim | where | paper | tensejax | verdict |",
+        "|---|---|---|---|---|---|",
+    ]
+    for i, r in enumerate(rows, 1):
+        lines.append(
+            f"| {i} | {r['claim']} | {r['where']} | {_fmt(r['paper'])} | {_fmt(r['tensejax'])} | {r['verdict']} |"
+        )
+    lines += ["", "## Notes", ""]
+    lines += [f"{i}. **{r['claim']}** ({r['where']}): {r['note']}" for i, r in enumerate(rows, 1)]
+    lines += ["", "## Figures", ""] + [f"- `{name}`" for name in figures]
+    with open(os.path.join(out, "report.md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+
+
+def _json_default(v):
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    raise TypeError(type(v))
+
