@@ -1,4 +1,5 @@
-"""Batching: any leading batch shape in, the same shape out, in chunks of bounded memory."""
+"""Batching: any leading batch shape in, the same shape out, in chunks of bounded memory, sharded
+over every available jax device."""
 
 from __future__ import annotations
 
@@ -6,22 +7,47 @@ import math
 
 import jax
 import jax.numpy as jnp
+from jax.sharding import PartitionSpec
 
-# Chunks above ~500 points can wedge the XLA CPU runtime inside the solver's while loop (all threads
-# idle in block_until_ready; seen with jax 0.10.2 on 2 cores): keep vmapped chunks small.
-DEFAULT_CHUNK = 256
+# Points per vmapped chunk. The solver loop holds no LAPACK custom call (see equilibrium.lu_solve), which
+# wedged the XLA CPU runtime on chunks above ~500 points; larger chunks amortise per-op overhead but a
+# chunk runs as long as its slowest lane (a fold), so the gain levels off (benchmarks/README.md).
+DEFAULT_CHUNK = 1024
 
 
-def map_batched(fn, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHUNK):
+def _chunked(fn, flat, n: int, chunk: int):
+    """``fn`` over the n leading points of ``flat``, ``chunk`` at a time (jax.lax.map with batch_size)."""
+    if n <= chunk:
+        return jax.vmap(lambda a: fn(*a))(flat)
+    return jax.lax.map(lambda a: fn(*a), flat, batch_size=chunk)
+
+
+def map_batched(fn, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHUNK, devices=None):
     """Apply the single-point ``fn(*args)`` to every point of ``args`` (a tuple of pytrees whose
-    leaves all have leading shape ``batch_shape``), ``chunk`` points at a time (``jax.lax.map`` with
-    ``batch_size``), and restore ``batch_shape`` on every output leaf."""
+    leaves all have leading shape ``batch_shape``) and restore ``batch_shape`` on every output leaf.
+
+    With several jax devices (``devices``, default ``jax.devices()``: every GPU, or CPU devices made
+    by ``XLA_FLAGS=--xla_force_host_platform_device_count``), the points are padded to a multiple of
+    the device count and split over a one-axis mesh with ``shard_map``; each device runs its share
+    ``chunk`` points at a time. Every point is computed by the same per-point program whatever the
+    split, so the results equal the single-device ones.
+    """
     n = math.prod(batch_shape)
     flat = jax.tree.map(lambda a: a.reshape((n,) + a.shape[len(batch_shape) :]), args)
-    if n <= chunk:
-        out = jax.vmap(lambda a: fn(*a))(flat)
+    devices = jax.devices() if devices is None else list(devices)
+    if len(devices) == 1:
+        out = _chunked(fn, flat, n, chunk)
     else:
-        out = jax.lax.map(lambda a: fn(*a), flat, batch_size=chunk)
+        k = len(devices)
+        per_device = -(-n // k)
+        pad = per_device * k - n  # copies of the last point, computed and dropped
+        flat = jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), flat)
+        mesh = jax.sharding.Mesh(devices, ("batch",))
+        local = lambda f: _chunked(fn, f, per_device, chunk)  # noqa: E731
+        spec = PartitionSpec("batch")
+        # purely local per-device work: no collective, so the replication check is not needed
+        out = jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)(flat)
+        out = jax.tree.map(lambda a: a[:n], out)
     return jax.tree.map(lambda a: a.reshape(batch_shape + a.shape[1:]), out)
 
 

@@ -380,7 +380,272 @@ def _add_map(sub) -> None:
         add(maps)
 
 
-COMMANDS = [_add_solve, _add_inverse, _add_reproduce, _add_stiffness, _add_map]
+# --- forces: allowable external force sets (Sec. 3.3) --------------------------------------------
+
+
+def _cmd_forces(args) -> int:
+    from . import loads
+    from .progress import Progress
+
+    params = params_from(args)
+    if args.direction is not None:
+        v1, v2 = [args.direction[0]], [args.direction[1]]
+    else:
+        if args.n_v1 < 1 or args.n_v2 < 1:
+            raise InvalidInput("--n-v1 and --n-v2 must be >= 1")
+        v1, v2 = loads.default_grid(args.n_v1, args.n_v2)
+    total = loads.progress_total(len(v1) * len(v2), params, args.f_max, args.resolution)
+    with Progress("allowable forces", total) as bar:
+        r = loads.allowable_forces(
+            args.rho, params, v1=v1, v2=v2, criterion=args.criterion, f_max=args.f_max,
+            resolution=args.resolution, progress=bar.update,
+        )  # fmt: skip
+    if args.direction is not None:
+        d = {"max_force": float(r.max_force[0, 0]), "reason": str(r.reason[0, 0])}
+    else:
+        d = {"v1": r.v1, "v2": r.v2, "max_force": r.max_force, "reason": r.reason.tolist()}
+    d["criterion"] = r.criterion
+    if args.plot:
+        from . import plot
+
+        if args.direction is not None:
+            raise InvalidInput("--plot needs a grid of directions, not --direction")
+        plot.save(plot.fig5_allowable_forces(r), args.plot)
+    if args.json:
+        print_json(d)
+    elif args.direction is not None:
+        print(f"max |f_T|/K = {d['max_force']:.4f} ({d['reason']}, criterion {r.criterion})")
+    else:
+        i, j = np.unravel_index(np.argmax(r.max_force), r.max_force.shape)
+        k, m = np.unravel_index(np.argmin(r.max_force), r.max_force.shape)
+        print(f"{r.max_force.size} directions, criterion {r.criterion}: |f_T|/K from {r.max_force[k, m]:.4f} "
+              f"(v1={r.v1[k]:.4f}, v2={r.v2[m]:.4f}) to {r.max_force[i, j]:.4f} (v1={r.v1[i]:.4f}, v2={r.v2[j]:.4f})")
+        names, counts = np.unique(r.reason, return_counts=True)
+        print("limited by: " + ", ".join(f"{n} {c}" for n, c in zip(names, counts, strict=True)))
+    return 0
+
+
+def _add_forces(sub) -> None:
+    p = sub.add_parser(
+        "forces",
+        help="allowable external force set (Fig. 5): the largest tripod force in every direction",
+        description="Allowable set of external forces (Sec. 3.3, Fig. 5): for each direction (v1, v2) of the "
+        "force f_T at the tripod apex (Eq. 17), the largest |f_T|/K with taut cables, compressed actuators and a "
+        "continuously evolving stable equilibrium (criterion exact: reduced Hessian positive definite; paper: "
+        "Newton converges, no jump). Default grid 72 x 36 over -pi < v1 <= pi, -pi/2 < v2 <= pi/2. Reasons: "
+        "cable_slack, actuator_in_tension, unstable, no_convergence, jump (f_max: not limited below --f-max). "
+        "Exit 0; 2 on invalid input.",
+    )
+    p.add_argument(
+        "--rho", nargs=3, type=positive_float, default=[2.0, 2.0, 2.0], metavar=("R1", "R2", "R3"),
+        help="actuator lengths (default 2 2 2)",
+    )  # fmt: skip
+    p.add_argument("--n-v1", type=int, default=72, help="number of v1 values (default 72)")
+    p.add_argument("--n-v2", type=int, default=36, help="number of v2 values (default 36)")
+    p.add_argument(
+        "--direction", nargs=2, type=finite_float, metavar=("V1", "V2"), help="one direction (radians) instead"
+    )
+    p.add_argument("--f-max", type=positive_float, default=10.0, help="largest |f_T|/K searched (default 10)")
+    p.add_argument("--resolution", type=positive_float, default=1e-4, help="resolution on |f_T|/K (default 1e-4)")
+    add_params(p, loads=False)
+    p.add_argument(
+        "--criterion", choices=["exact", "paper"], default="exact", help="stability criterion (default exact)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="FILE", help="write the Fig. 5 surface and boundary to FILE (png, pdf, svg)")
+    p.set_defaults(run=_cmd_forces)
+
+
+# --- workspace: actuator and Cartesian workspaces (Secs. 4.5, 4.6), loaded workspace ---------------
+
+
+def _cmd_workspace(args) -> int:
+    from . import workspace as ws
+    from .equilibrium import Status
+    from .progress import Progress
+
+    rng = ws.validate_range(ws.Range(L=args.L, rho_min=args.rho_min, rho_max=args.rho_max))
+    if args.actuator:
+        return _actuator_workspace(args, rng)
+    if args.nx < 1 or args.samples < 1:
+        raise InvalidInput("--nx and --samples must be >= 1")
+    params = params_from(args)
+    forces, tripod = loads_from(args)
+    loaded = params.m * params.g != 0 or np.any(forces) or np.any(tripod)
+    chunks = ws.loaded_chunks(rng, args.spacing) if loaded else 0
+    with Progress("workspace", 2 + chunks) as bar:
+        v = ws.volume(rng, args.dz, args.nx)
+        bar.update(1)
+        mc = ws.volume_monte_carlo(rng, args.samples)
+        bar.update(1)
+        d = {
+            "L": rng.L, "rho_min": rng.rho_min, "rho_max": rng.rho_max, "dz": args.dz,
+            "volume": v["volume"], "volume_both_sides": 2 * v["volume"],
+            "volume_check": mc["volume"], "volume_check_stderr": mc["stderr"],
+            "volume_check_method": f"Monte Carlo, {mc['samples']} uniform samples in the bounding box",
+            "relative_difference": abs(v["volume"] - mc["volume"]) / v["volume"],
+            "z_range": v["z_range"],
+            "slices": [{"z": float(z), "area": float(a)} for z, a in zip(v["z"], v["area"], strict=True) if a > 0],
+        }  # fmt: skip
+        if loaded:
+            lw = ws.loaded_workspace(rng, params, forces=forces, tripod=tripod, spacing=args.spacing,
+                                     progress=bar.update)  # fmt: skip
+            names = {int(k): k.name for k in Status}
+            codes, counts = np.unique(lw["status"], return_counts=True)
+            d["loaded"] = {
+                "volume": lw["volume"], "unloaded_volume_same_grid": lw["unloaded_volume_same_grid"],
+                "spacing": lw["spacing"], "solved_points": lw["solved"],
+                "statuses": {names[int(c)]: int(n) for c, n in zip(codes, counts, strict=True)},
+                "slices": [{"z": float(z), "area": float(a)} for z, a in zip(lw["z"], lw["area"], strict=True)],
+            }  # fmt: skip
+    if args.plot:
+        from . import plot
+
+        if loaded:
+            fig = plot.loaded_vs_unloaded(lw)
+        else:
+            heights = np.linspace(v["z_range"][0], v["z_range"][1], 7)[1:-1]
+            fig = plot.fig9_cartesian_slices([(z, *ws.slice_grid(z, rng)) for z in heights], rng, v["volume"])
+        plot.save(fig, args.plot)
+    if args.json:
+        print_json(d)
+    else:
+        print(f"Cartesian workspace (z > 0), L = {rng.L:.6g}, rho in [{rng.rho_min:g}, {rng.rho_max:g}]:")
+        print(f"  volume {d['volume']:.4f} (slices, dz = {args.dz:g}); check {mc['volume']:.4f} +- {mc['stderr']:.4f} "
+              f"(Monte Carlo); both sides of z = 0: {2 * d['volume']:.4f}")
+        print(f"  z range {d['z_range'][0]:.3f} .. {d['z_range'][1]:.3f}, {len(d['slices'])} slices")
+        if loaded:
+            print(f"  loaded: volume {d['loaded']['volume']:.4f} (grid {args.spacing:g}; unloaded on the same grid "
+                  f"{d['loaded']['unloaded_volume_same_grid']:.4f}); statuses {d['loaded']['statuses']}")
+    return 0
+
+
+def _actuator_workspace(args, rng) -> int:
+    import jax.numpy as jnp
+
+    from . import workspace as ws
+    from .mechanisms import pups3_closed as closed
+
+    if args.n < 2:
+        raise InvalidInput("--n must be >= 2")
+    inside = np.asarray(ws.in_actuator_workspace(ws.actuator_grid(rng, args.n), rng))
+    cube = (rng.rho_max - rng.rho_min) ** 3
+    d = {
+        "L": rng.L, "rho_min": rng.rho_min, "rho_max": rng.rho_max, "n": args.n,
+        "fraction_inside": float(inside.mean()), "actuator_volume": float(inside.mean() * cube),
+        "singular_vertices": ws.singular_vertices(rng.L),
+        "S1_at_vertices": [float(closed.S1(jnp.asarray(v), rng.L)) for v in ws.singular_vertices(rng.L)],
+    }  # fmt: skip
+    if args.plot:
+        from . import plot
+
+        plot.save(plot.fig8_actuator_workspace(rng.L, max(rng.rho_max, 3.0)), args.plot)
+    if args.json:
+        print_json(d)
+    else:
+        print(f"actuator workspace S1 > 0 in [{rng.rho_min:g}, {rng.rho_max:g}]^3: {100 * d['fraction_inside']:.2f} % "
+              f"of the cube ({args.n}^3 grid), volume {d['actuator_volume']:.4f}")
+    return 0
+
+
+def _add_workspace(sub) -> None:
+    p = sub.add_parser(
+        "workspace",
+        help="actuator and Cartesian workspaces (Figs. 8, 9), their volume, and the workspace under loads",
+        description="Cartesian workspace (Sec. 4.6): the z > 0 points whose actuator lengths (Eqs. 26-28) lie in "
+        "[rho-min, rho-max]; slice areas and the volume summed over dz (the paper's method), checked by Monte "
+        "Carlo. With gravity (--m) or loads (--force, --tripod) also the loaded workspace: grid points where "
+        "inverse statics finds a stable equilibrium with taut cables, compressed actuators and rho in range. "
+        "With --actuator: the actuator workspace S1 > 0 (Sec. 4.5) in the range cube and Fig. 8.",
+    )
+    add_params(p)
+    p.add_argument("--rho-min", type=finite_float, default=1.5, help="shortest actuator length (default 1.5)")
+    p.add_argument("--rho-max", type=finite_float, default=3.0, help="longest actuator length (default 3)")
+    p.add_argument("--dz", type=positive_float, default=0.01, help="slice spacing (default 0.01, the paper's)")
+    p.add_argument("--nx", type=int, default=2000, help="x lines per slice area (default 2000)")
+    p.add_argument("--samples", type=int, default=4_000_000, help="Monte Carlo samples of the check (default 4e6)")
+    p.add_argument("--spacing", type=positive_float, default=0.2, help="grid spacing of the loaded workspace (0.2)")
+    p.add_argument("--actuator", action="store_true", help="the actuator workspace instead (Fig. 8 with --plot)")
+    p.add_argument("--n", type=int, default=40, help="grid points per axis of the actuator cube (default 40)")
+    p.add_argument("--plot", metavar="FILE", help="write Fig. 9 slices, loaded-vs-unloaded slices or Fig. 8")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=_cmd_workspace)
+
+
+def _cmd_design(args) -> int:
+    import os
+
+    import jax
+
+    if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):  # compiling the differentiated solver dominates a run
+        jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/tensejax/xla"))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    from . import design
+    from .progress import Progress
+
+    if args.steps < 1:
+        raise InvalidInput("--steps must be >= 1")
+    if args.grid < 1:
+        raise InvalidInput("--grid must be >= 1")
+    problem = design.problem(args.objective, grid=args.grid, target=tuple(args.target), load=args.load)
+    with Progress(f"design {args.objective}", args.steps, delay=0.0) as bar:
+        result = design.run(problem, args.steps, progress=bar)
+    if args.plot:
+        from . import plot
+
+        plot.save(plot.design_history(result), args.plot)
+    v = result["verification"]
+    if args.json:
+        print_json(result)
+    else:
+        print(result["question"])
+        print(f"objective ({result['sense']}): {result['objective_initial']:.6g} -> {result['objective_final']:.6g}")
+        for k in result["design"]["initial"]:
+            print(f"  {k:>10}: {result['design']['initial'][k]:.6g} -> {result['design']['final'][k]:.6g}")
+        print(f"gradient check (implicit vs central differences): rel. error {result['gradient_check_rel_error']:.2e}")
+        print(
+            f"verified by a fresh solve: {v['failed_points']} failed point(s), "
+            f"constraints {'satisfied' if v['constraints_satisfied'] else 'VIOLATED'}"
+        )
+    return 0 if v["all_converged"] and v["constraints_satisfied"] else EXIT_NO_EQUILIBRIUM
+
+
+def _add_design(sub) -> None:
+    p = sub.add_parser(
+        "design",
+        help="gradient-based design of spring stiffnesses and cable length (implicit differentiation)",
+        description="Optimise the spring stiffnesses K (transversal) and K_base (base) and the cable length L with "
+        "optax, gradients by implicit differentiation of every equilibrium, under gravity (m g = 0.02), a budget "
+        "3 (K + K_base) <= 3 (1 + sqrt(3)/3) (the paper's springs) and 0.5 <= L <= 1. Objectives: 'stiffness' "
+        "(default): maximise a soft minimum of the node stiffness along X, Y, Z over a grid of poses at z = 2; "
+        "'target': reach a stiffness of node C1 along X, Y, Z at the home pose (L-BFGS); 'load': maximise the "
+        "stability margin at the home pose under a downward tripod load. Checks the gradient against central "
+        "differences at the initial design and re-verifies the optimum with a fresh solve. Exit 0: verified; "
+        "3: the optimum has failed points or violates a constraint; 2: invalid input.",
+    )
+    p.add_argument(
+        "--objective", choices=["stiffness", "target", "load"], default="stiffness", help="design problem"
+    )
+    p.add_argument("--steps", type=int, default=20, help="optimiser steps (default 20)")
+    p.add_argument("--grid", type=int, default=8, help="poses per side of the grid for 'stiffness' (default 8)")
+    p.add_argument(
+        "--target",
+        nargs=3,
+        type=positive_float,
+        default=[0.5, 0.5, 2.4],
+        metavar=("KX", "KY", "KZ"),
+        help="stiffness of node C1 along X, Y, Z for 'target' (default 0.5 0.5 2.4)",
+    )
+    p.add_argument("--load", type=finite_float, default=0.4, help="downward tripod force for 'load' (default 0.4)")
+    p.add_argument("--plot", metavar="FILE", help="save the objective and design history figure")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=_cmd_design)
+
+
+COMMANDS = [
+    _add_solve, _add_inverse, _add_reproduce, _add_stiffness, _add_map, _add_forces, _add_workspace,
+    _add_design,
+]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -394,6 +659,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from .cache import enable_persistent_cache
+
+    enable_persistent_cache()  # compiled solvers survive between invocations (TENSEJAX_NO_CACHE=1: off)
     sys.exit(run(argv))
 
 

@@ -386,7 +386,7 @@ def _equilibrium(model: Model, inverse: bool, z0, ok, theta, opts: Options) -> E
         residual=residual * nan,
         iterations=it,
         min_reduced_hessian_eig=eig * nan,
-        stable=(eig > 0) & ok & finite,
+        stable=(eig > 0) & ok & finite & (t >= 1.0),  # stable under the full loads, not a point short of them
         status=status.astype(jnp.int32),
         load_factor=t * nan,
     )

@@ -1,0 +1,76 @@
+"""First-call compile time of ``tensejax.solve`` and end-to-end wall time of ``tensejax solve``.
+
+Every measurement runs in a fresh process. The command is timed three ways: without the persistent
+compilation cache (``TENSEJAX_NO_CACHE=1``), with an empty cache (first use) and with a filled one
+(every later use). Peer: the same command's Python import alone.
+
+    python benchmarks/compile.py --out compile.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+FIRST_CALL = """
+import json, time
+t0 = time.perf_counter()
+import jax, numpy as np, tensejax
+from tensejax import statics
+t1 = time.perf_counter()
+rho, params, loads, _ = statics._prepare(np.full(3, 2.0), "rho", tensejax.Params(m=0.02 / 9.81), None, None)
+lowered = statics._solve.lower(rho, params, loads, rho, statics._options(None), 1024, False)
+t2 = time.perf_counter()
+compiled = lowered.compile()
+t3 = time.perf_counter()
+jax.block_until_ready(compiled(rho, params, loads, rho))
+t4 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "trace_lower_s": t2 - t1, "xla_compile_s": t3 - t2, "run_s": t4 - t3,
+                  "first_call_s": t4 - t1}))
+"""
+COMMAND = ["solve", "--rho", "2", "2", "2", "--m", str(0.02 / 9.81), "--json"]
+
+
+def _timed(cmd, env) -> float:
+    t = time.perf_counter()
+    subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+    return time.perf_counter() - t
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", help="also write the JSON here")
+    args = ap.parse_args()
+    run = subprocess.run([sys.executable, "-c", FIRST_CALL], capture_output=True, text=True, check=True)
+    first = json.loads(run.stdout.strip().splitlines()[-1])
+    cli = [sys.executable, "-c", "import sys; from tensejax.cli import main; sys.exit(main())", *COMMAND]
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, TENSEJAX_CACHE_DIR=cache)
+        e2e = {
+            "no_cache_s": _timed(cli, dict(env, TENSEJAX_NO_CACHE="1")),
+            "cold_cache_s": _timed(cli, env),
+            "warm_cache_s": _timed(cli, env),
+            "import_only_s": _timed([sys.executable, "-c", "import tensejax.cli, tensejax"], env),
+        }
+    result = {
+        "benchmark": "first-call compile and `tensejax " + " ".join(COMMAND) + "` end to end",
+        "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "python": platform.python_version()},
+        "first_call": first,
+        "cli_end_to_end": e2e,
+        "targets": {"first_call_s": 5.0, "cli_s": 3.0},
+    }
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+
+
+if __name__ == "__main__":
+    main()

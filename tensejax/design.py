@@ -1,0 +1,431 @@
+"""Gradient-based design of the 3-PUPS: spring stiffnesses, cable length and mass, by implicit differentiation.
+
+The design variables form a pytree (:class:`Design`). Every objective is a pure function of it that runs
+the batched, differentiable engine (``tensejax.inverse`` for a pose, then the exact compliance of
+``tensejax.stiffness``), so ``jax.grad`` of an objective is the implicit-function-theorem gradient of the
+equilibria (Eq. 14) it depends on; no finite differences.
+
+Physics that decides which problems are meaningful: with zero-free-length springs (Eq. 12) and neither
+gravity nor loads, the equilibrium does not depend on K and the stiffness normalised by K (Eq. 18) is a
+constant of the geometry. Absolute stiffness scales with the springs, so "stiffer" needs a budget, and
+the spring constants matter otherwise only through m g / K, external loads and the ratio of the base and
+transversal springs (Sec. 2 chooses sqrt(3)/3 so that base springs and cables have equal lengths).
+
+Points of a batch whose equilibrium fails (status != CONVERGED) are masked out of objective and gradient
+(``jnp.where`` on the status, inputs replaced by a safe point first so that no NaN reaches the gradient)
+and counted.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import stiffness
+from .equilibrium import Options, Status
+from .mechanisms.pups3 import MODEL, SQRT3, Params
+from .statics import inverse
+
+HOME = (0.0, 0.0, 2.0)  # the home pose, on the mechanism's axis of symmetry
+OPTIONS = Options(tol=1e-12)  # tight: central differences of the objectives check the gradients to 1e-6
+
+
+class Design(NamedTuple):
+    """Design variables (a pytree; every leaf differentiable).
+
+    K: transversal spring stiffness. K_base: base spring stiffness (the paper: sqrt(3) K / 3).
+    L: cable length. m: mass of each actuator sleeve and core.
+    """
+
+    K: jax.Array = 1.0
+    K_base: jax.Array = SQRT3 / 3.0
+    L: jax.Array = 0.5**0.5
+    m: jax.Array = 0.02 / 9.81
+
+    def params(self, g: float = 9.81) -> Params:
+        return Params(K=self.K, L=self.L, m=self.m, g=g, base_ratio=self.K_base / self.K)
+
+
+PAPER = Design()
+
+
+class Bounds(NamedTuple):
+    """Feasible set: total spring stiffness 3 (K + K_base) <= budget (the paper's design spends
+    3 (1 + sqrt(3)/3)), each spring family >= k_min, and L_min <= L <= L_max."""
+
+    budget: float = 3.0 * (1.0 + SQRT3 / 3.0)
+    k_min: float = 0.05
+    L_min: float = 0.5
+    L_max: float = 1.0
+
+
+def project(design: Design, bounds: Bounds) -> Design:
+    """Euclidean projection of (K, K_base) onto {K, K_base >= k_min, 3 (K + K_base) <= budget} and
+    clipping of L to [L_min, L_max]; m is left as it is."""
+    cap = bounds.budget / 3.0
+    K = jnp.maximum(design.K, bounds.k_min)
+    Kb = jnp.maximum(design.K_base, bounds.k_min)
+    excess = jnp.maximum(K + Kb - cap, 0.0) / 2.0
+    K, Kb = K - excess, Kb - excess
+    K, Kb = jnp.where(Kb < bounds.k_min, cap - bounds.k_min, K), jnp.maximum(Kb, bounds.k_min)
+    K, Kb = jnp.maximum(K, bounds.k_min), jnp.where(K < bounds.k_min, cap - bounds.k_min, Kb)
+    return design._replace(K=K, K_base=Kb, L=jnp.clip(design.L, bounds.L_min, bounds.L_max))
+
+
+def constraint_report(design: Design, bounds: Bounds) -> dict:
+    """Each constraint with its value, bound and whether it holds (to 1e-9 relative)."""
+    tol = 1e-9
+    total = 3.0 * (float(design.K) + float(design.K_base))
+    rows = {
+        "total_spring_stiffness": (total, "<=", bounds.budget, total <= bounds.budget * (1 + tol)),
+        "K": (float(design.K), ">=", bounds.k_min, float(design.K) >= bounds.k_min * (1 - tol)),
+        "K_base": (float(design.K_base), ">=", bounds.k_min, float(design.K_base) >= bounds.k_min * (1 - tol)),
+        "L_min": (float(design.L), ">=", bounds.L_min, float(design.L) >= bounds.L_min * (1 - tol)),
+        "L_max": (float(design.L), "<=", bounds.L_max, float(design.L) <= bounds.L_max * (1 + tol)),
+    }
+    return {k: {"value": v, "sense": s, "bound": b, "satisfied": bool(ok)} for k, (v, s, b, ok) in rows.items()}
+
+
+# --- building blocks ------------------------------------------------------------------------------
+
+
+def pose_grid(n: int = 8, half_width: float = 0.3, z: float = 2.0) -> jax.Array:
+    """An n x n grid of effector poses on the square |x|, |y| <= half_width at height z, shape (n, n, 3)."""
+    g = jnp.linspace(-half_width, half_width, n)
+    X, Y = jnp.meshgrid(g, g, indexing="ij")
+    return jnp.stack([X, Y, jnp.full_like(X, z)], axis=-1)
+
+
+def _reachable(x, params: Params):
+    """Whether the closed-form warm start of the inverse problem exists at x (Eqs. 26-28, S1 > 0):
+    where it does not, the engine returns NaN, which must not reach a gradient."""
+
+    params = jax.lax.stop_gradient(params)
+
+    def one(x):
+        u0, ok_u = MODEL.inverse_warm_start(x, params)
+        _, ok_q = MODEL.warm_start(u0, params)
+        return ok_u & ok_q
+
+    flat = jax.lax.stop_gradient(x).reshape(-1, 3)
+    return jax.vmap(one)(flat).reshape(x.shape[:-1])
+
+
+class PoseAnalysis(NamedTuple):
+    """What the objectives read off the equilibria holding the effector at a batch of poses.
+
+    stiffness: (N, 3 nodes, 3 axes) absolute stiffness 1 / (d^T C_ii d) along X, Y, Z (Eq. 18 times K).
+    margin: (N,) smallest reduced-Hessian eigenvalue (stability margin, Sec. 4.8 in general form).
+    converged: (N,) whether the equilibrium has status CONVERGED; failed points carry stiffness 1 and
+    margin 0 and have zero gradient.
+    """
+
+    stiffness: jax.Array
+    margin: jax.Array
+    converged: jax.Array
+
+
+def analyse(design: Design, poses, tripod, *, g: float = 9.81, options: Options = OPTIONS) -> PoseAnalysis:
+    """Equilibria holding the effector at ``poses`` (N, 3) under gravity and the tripod forces (N, 3): the
+    inverse problem (Sec. 3.2), then the exact compliance there (``tensejax.stiffness``; an inverse
+    solution is the direct equilibrium for the actuator lengths it finds)."""
+    params = design.params(g)
+    ok = _reachable(poses, params)
+    safe = jnp.where(ok[..., None], poses, jnp.asarray(HOME))
+    eq = inverse(safe, params, tripod=tripod, options=options)
+    comp = stiffness.compliance_at(eq, params, tripod=tripod)
+    converged = ok & (eq.status == Status.CONVERGED)
+    k = stiffness.axis_stiffness(comp, 1.0)
+    return PoseAnalysis(
+        stiffness=jnp.where(converged[..., None, None], k, 1.0),
+        margin=jnp.where(converged, eq.min_reduced_hessian_eig, 0.0),
+        converged=converged,
+    )
+
+
+def soft_min(values, weights, tau: float):
+    """Smooth minimum -tau log(sum w exp(-v / tau) / sum w) of ``values`` with 0/1 ``weights``
+    (log-sum-exp, shifted by the hard minimum for stability); tends to the minimum as tau -> 0."""
+    v = jnp.where(weights > 0, values, jnp.inf)
+    vmin = jax.lax.stop_gradient(jnp.min(v))
+    e = jnp.where(weights > 0, jnp.exp(-(jnp.where(weights > 0, values, vmin) - vmin) / tau), 0.0)
+    return vmin - tau * jnp.log(jnp.sum(e) / jnp.sum(weights))
+
+
+# --- objectives: functions of a PoseAnalysis --------------------------------------------------------
+
+
+def smooth_min_stiffness(a: PoseAnalysis, tau: float = 0.1):
+    """Soft-min (temperature tau on log stiffness) over poses, nodes and X, Y, Z axes of the absolute
+    stiffness, returned as a stiffness (units of K); failed poses are left out."""
+    w = jnp.broadcast_to(a.converged[..., None, None], a.stiffness.shape).astype(float)
+    return jnp.exp(soft_min(jnp.log(a.stiffness), w, tau))
+
+
+def target_error(a: PoseAnalysis, target, node: int = 0):
+    """sum over X, Y, Z of log(k_axis / k_target)^2 for node C_{node+1} at the (first) pose."""
+    err = jnp.sum(jnp.log(a.stiffness[0, node] / jnp.asarray(target)) ** 2)
+    return jnp.where(a.converged[0], err, jnp.inf)
+
+
+def load_margin(a: PoseAnalysis):
+    """Stability margin at the (first) pose under its load: positive means the load is sustained; the
+    larger, the more load can be added before the mechanism loses stability."""
+    return jnp.where(a.converged[0], a.margin[0], -jnp.inf)
+
+
+# --- problems -------------------------------------------------------------------------------------
+
+
+class Problem(NamedTuple):
+    """A design problem: the question, the poses and loads it looks at, the objective (a function of
+    their :class:`PoseAnalysis`), its sense, the free variables, the feasible set and the optimiser."""
+
+    name: str
+    question: str
+    sense: str  # "max" or "min"
+    free: tuple[str, ...]
+    initial: Design
+    bounds: Bounds
+    poses: jax.Array  # (N, 3)
+    tripod: jax.Array  # (N, 3)
+    objective: Callable  # PoseAnalysis -> scalar
+    optimiser: str  # "adam" or "lbfgs"
+    learning_rate: float = 0.05
+
+
+OBJECTIVES = ("stiffness", "target", "load")
+
+
+def problem(name: str = "stiffness", *, grid: int = 8, target=(0.5, 0.5, 2.4), load: float = 0.4) -> Problem:
+    """One of :data:`OBJECTIVES`. ``grid``: poses per side for ``stiffness``; ``target``: node C1 stiffness
+    along X, Y, Z for ``target``; ``load``: downward tripod force for ``load`` (units of the paper's K)."""
+    home = jnp.asarray([HOME])
+    none = jnp.zeros((1, 3))
+    both = ("K", "K_base", "L")
+    if name == "stiffness":
+        poses = pose_grid(grid).reshape(-1, 3)
+        return Problem(
+            name,
+            "How should a fixed budget of spring stiffness be split between base and transversal springs, and how "
+            f"long should the cables be, so that the least stiff node and axis over a {grid}x{grid} grid of poses "
+            "(|x|, |y| <= 0.3 at z = 2) is as stiff as possible under gravity (m g = 0.02)?",
+            "max",
+            both,
+            PAPER,
+            Bounds(),
+            poses,
+            jnp.zeros_like(poses),
+            smooth_min_stiffness,
+            "adam",
+        )
+    if name == "target":
+        if len(target) != 3 or not all(np.isfinite(target)) or min(target) <= 0:
+            raise ValueError(f"target must be three positive stiffnesses (X, Y, Z), got {target}")
+        return Problem(
+            name,
+            f"Which spring constants and cable length give node C1 the stiffness {tuple(float(t) for t in target)} "
+            "along X, Y, Z at the home pose under gravity (a compliant mechanism tuned for contact)?",
+            "min",
+            both,
+            PAPER,
+            Bounds(),
+            home,
+            none,
+            lambda a: target_error(a, target),
+            "lbfgs",
+        )
+    if name == "load":
+        if not np.isfinite(load) or load < 0:
+            raise ValueError(f"load must be a finite force >= 0, got {load}")
+        return Problem(
+            name,
+            "How should the spring budget and the cable length be chosen so that the mechanism holding the home "
+            f"pose under a downward tripod load of {load} keeps the largest stability margin (smallest reduced-"
+            "Hessian eigenvalue), i.e. can take the most extra load before it collapses?",
+            "max",
+            both,
+            PAPER,
+            Bounds(),
+            home,
+            jnp.asarray([[0.0, 0.0, -load]]),
+            load_margin,
+            "adam",
+        )
+    raise ValueError(f"unknown objective {name!r}; choose one of {', '.join(OBJECTIVES)}")
+
+
+# --- evaluation, gradient check, optimisation, verification -----------------------------------------
+
+
+@jax.jit
+def _analyse(design, poses, tripod):
+    return analyse(design, poses, tripod)
+
+
+@jax.jit
+def _linearise(design, poses, tripod):
+    """The analysis and its pullback (a pytree, returned from jit); compiled once per pose-batch shape and
+    shared by every objective."""
+
+    def f(d):
+        a = analyse(d, poses, tripod)
+        return (a.stiffness, a.margin), a.converged
+
+    out, pullback, converged = jax.vjp(f, design, has_aux=True)
+    return out, pullback, converged
+
+
+@jax.jit
+def _pull(pullback, cotangent):
+    return pullback(cotangent)[0]
+
+
+def _as_design(design: Design) -> Design:
+    return Design(*(jnp.asarray(v, dtype=float) for v in design))
+
+
+def evaluate(problem: Problem, design: Design):
+    """(objective, failed points, gradient as a Design) by implicit differentiation of every equilibrium."""
+    (k, margin), pullback, converged = _linearise(_as_design(design), problem.poses, problem.tripod)
+    obj = lambda k, m: problem.objective(PoseAnalysis(k, m, converged))  # noqa: E731
+    value, cotangent = jax.value_and_grad(obj, argnums=(0, 1))(k, margin)
+    return value, jnp.sum(~converged), _pull(pullback, cotangent)
+
+
+def gradient_check(problem: Problem, design: Design, rel_step: float = 1e-4) -> dict:
+    """Implicit gradient against central finite differences of the objective, one free variable at a time
+    (step ``rel_step * max(|v|, 1)``; the solves are converged to 1e-12 so the difference quotient is good
+    to ~1e-8): returns both gradients and the relative error |g - g_fd| / |g_fd|."""
+    _, _, grad = evaluate(problem, design)
+    fd = {}
+    for k in problem.free:
+        v = float(getattr(design, k))
+        h = rel_step * max(abs(v), 1.0)
+        plus = float(evaluate(problem, design._replace(**{k: v + h}))[0])
+        minus = float(evaluate(problem, design._replace(**{k: v - h}))[0])
+        fd[k] = (plus - minus) / (2 * h)
+    g = np.array([float(getattr(grad, k)) for k in problem.free])
+    gfd = np.array([fd[k] for k in problem.free])
+    return {
+        "implicit": dict(zip(problem.free, g.tolist(), strict=True)),
+        "finite_difference": fd,
+        "rel_error": float(np.linalg.norm(g - gfd) / np.linalg.norm(gfd)),
+    }
+
+
+def _free(problem: Problem, design: Design) -> dict:
+    return {k: jnp.asarray(getattr(design, k), dtype=float) for k in problem.free}
+
+
+def optimise(problem: Problem, steps: int, *, progress=None) -> dict:
+    """``steps`` iterations from the projected initial design: Adam followed by projection onto the
+    feasible set, or L-BFGS (``optax.scale_by_lbfgs``) with a backtracking (Armijo) line search on the
+    projected path. A step whose objective or gradient is not finite is rejected (the design
+    stays) and counted. Returns the history and the best design reached (Adam need not end on its best)."""
+    sign = -1.0 if problem.sense == "max" else 1.0
+    design = project(problem.initial, problem.bounds)
+
+    def at(design):
+        value, failed, grad = evaluate(problem, design)
+        g = {k: sign * getattr(grad, k) for k in problem.free}
+        finite = bool(jnp.isfinite(value)) and all(bool(jnp.isfinite(v)) for v in g.values())
+        return sign * float(value), int(failed), g, finite
+
+    opt = optax.scale_by_lbfgs() if problem.optimiser == "lbfgs" else optax.adam(problem.learning_rate)
+    free = _free(problem, design)
+    state = opt.init(free)
+    loss, failed, grad, finite = at(design)
+    history, rejected = [], 0
+    t0 = time.perf_counter()
+
+    def record(step):
+        history.append(
+            {
+                "step": step,
+                "objective": sign * loss,
+                "failed_points": failed,
+                "design": {k: float(getattr(design, k)) for k in problem.free},
+                "seconds": time.perf_counter() - t0,
+            }
+        )
+
+    record(0)
+    for step in range(1, steps + 1):
+        updates, state = opt.update(grad, state, _free(problem, design))
+        if problem.optimiser == "lbfgs":
+            slope = sum(float(grad[k] * updates[k]) for k in problem.free)
+            for t in 0.5 ** np.arange(12):
+                trial = _move(problem, design, updates, -t)
+                tl, tf, tg, tok = at(trial)
+                if tok and tl <= loss - 1e-4 * t * slope:
+                    break
+        else:
+            trial = _move(problem, design, updates, 1.0)
+            tl, tf, tg, tok = at(trial)
+        if tok:
+            design, loss, failed, grad = trial, tl, tf, tg
+        else:
+            rejected += 1
+        record(step)
+        if progress is not None:
+            progress.update(1)
+    best = min(history, key=lambda h: sign * h["objective"])
+    return {"history": history, "rejected_steps": rejected, "final": design._replace(**best["design"])}
+
+
+def _move(problem: Problem, design: Design, updates: dict, t: float) -> Design:
+    """The projection onto the feasible set of design + t * updates."""
+    moved = {k: getattr(design, k) + t * updates[k] for k in problem.free}
+    return project(design._replace(**moved), problem.bounds)
+
+
+def verify(problem: Problem, design: Design) -> dict:
+    """Re-solve at ``design`` from scratch, without differentiation: objective, failed points, constraints."""
+    a = _analyse(_as_design(design), problem.poses, problem.tripod)
+    failed = int(jnp.sum(~a.converged))
+    constraints = constraint_report(design, problem.bounds)
+    return {
+        "objective": float(problem.objective(a)),
+        "failed_points": failed,
+        "all_converged": failed == 0,
+        "min_stiffness": float(jnp.min(jnp.where(a.converged[:, None, None], a.stiffness, jnp.inf))),
+        "min_margin": float(jnp.min(jnp.where(a.converged, a.margin, jnp.inf))),
+        "constraints": constraints,
+        "constraints_satisfied": all(c["satisfied"] for c in constraints.values()),
+    }
+
+
+def design_dict(design: Design) -> dict:
+    return {k: float(v) for k, v in design._asdict().items()} | {"base_ratio": float(design.K_base / design.K)}
+
+
+def run(problem: Problem, steps: int, *, check: bool = True, progress=None) -> dict:
+    """Check the gradient at the initial design against central differences, optimise, verify the optimum
+    by a fresh solve; the dictionary behind ``tensejax design --json``."""
+    initial = project(problem.initial, problem.bounds)
+    check_result = gradient_check(problem, initial) if check else None
+    result = optimise(problem, steps, progress=progress)
+    final = result["final"]
+    verified = verify(problem, final)
+    return {
+        "objective": problem.name,
+        "question": problem.question,
+        "sense": problem.sense,
+        "objective_initial": result["history"][0]["objective"],
+        "objective_final": verified["objective"],
+        "design": {"initial": design_dict(initial), "final": design_dict(final)},
+        "free": list(problem.free),
+        "optimiser": problem.optimiser,
+        "gradient_check_rel_error": None if check_result is None else check_result["rel_error"],
+        "gradient_check": check_result,
+        "verification": verified,
+        "rejected_steps": result["rejected_steps"],
+        "history": result["history"],
+    }

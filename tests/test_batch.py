@@ -1,0 +1,74 @@
+"""Chunked and sharded batching: results do not depend on how the points are split."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import numpy as np
+import pytest
+
+import tensejax
+from tensejax import closed
+from tensejax.batch import map_batched
+
+# A loaded batch with every kind of outcome: converged, folded (m g = 0.02 K), outside the workspace.
+RHO = np.random.default_rng(0).uniform(1.5, 3.0, (10, 3))
+PARAMS = tensejax.Params(m=0.02 / 9.81)
+FIELDS = ("x", "q", "lam", "residual", "min_reduced_hessian_eig", "load_factor", "iterations", "status")
+# Every point runs the same per-point program whatever its chunk or device; XLA may still vectorise a
+# lane differently next to other companions, so allow round-off (observed: bitwise equal).
+ATOL = 1e-12
+
+
+@pytest.fixture(scope="module")
+def reference():
+    e = tensejax.solve(RHO, PARAMS)  # one vmapped chunk on one device
+    return {k: np.asarray(getattr(e, k)) for k in FIELDS}
+
+
+def assert_same(a, b):
+    for k in FIELDS:
+        np.testing.assert_allclose(np.asarray(a[k], dtype=float), np.asarray(b[k], dtype=float), rtol=0, atol=ATOL)
+
+
+def test_map_batched_matches_a_loop_over_points_for_any_shape_and_chunk():
+    rho = np.random.default_rng(0).uniform(1.6, 2.6, (5, 7, 3))
+    L = np.sqrt(2) / 2
+    loop = np.array([[closed.direct(r, L) for r in row] for row in rho])
+    for chunk in (1, 4, 35, 1000):  # remainder chunks, exact fit, one vmap
+        out = jax.jit(lambda r, c=chunk: map_batched(lambda p: closed.direct(p, L), (r,), r.shape[:-1], c))(rho)
+        assert out.shape == (5, 7, 3)
+        np.testing.assert_allclose(out, loop, rtol=0, atol=1e-13)  # same formula, round-off only
+
+
+def test_chunked_solve_equals_one_chunk(reference):
+    assert {0, 3, 7} <= set(reference["status"].tolist())  # converged, outside workspace, fold all present
+    e = tensejax.solve(RHO, PARAMS, chunk=4)  # lax.map over chunks of 4 with a remainder
+    assert_same({k: getattr(e, k) for k in FIELDS}, reference)
+
+
+SHARDED = textwrap.dedent(
+    """
+    import json, sys
+    import jax, numpy as np, tensejax
+    from tensejax.batch import map_batched
+    rho = np.array(json.loads(sys.argv[1]))
+    e = tensejax.solve(rho, tensejax.Params(m=0.02 / 9.81), chunk=2)
+    traced = str(jax.make_jaxpr(lambda r: map_batched(lambda p: p * 2.0, (r,), r.shape[:-1]))(rho))
+    out = {k: np.asarray(getattr(e, k)).tolist() for k in sys.argv[2].split(",")}
+    print(json.dumps({"devices": jax.device_count(), "shard_map": "shard_map" in traced, "out": out}))
+    """
+)
+
+
+def test_sharded_over_four_devices_equals_one_device(reference):
+    # the device count must be fixed before jax initialises: run in a fresh interpreter
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    args = [sys.executable, "-c", SHARDED, json.dumps(RHO.tolist()), ",".join(FIELDS)]
+    run = subprocess.run(args, env=env, capture_output=True, text=True, check=True)
+    result = json.loads(run.stdout.strip().splitlines()[-1])
+    assert result["devices"] == 4 and result["shard_map"]
+    assert_same(result["out"], reference)  # 10 points over 4 devices: padded, split 3/3/3/3, chunks of 2

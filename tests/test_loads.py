@@ -1,0 +1,156 @@
+"""Allowable external force sets (Sec. 3.3): validated by fresh solves just below and above each limit,
+by the mechanism's symmetry, and by the physics of each limiting condition.
+
+All solves share one batch shape (12 x 4 = 48 directions) and the options ``allowable_forces`` uses, so
+each criterion compiles once.
+"""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tensejax
+from tensejax import Options, Params, Status
+from tensejax.cli import run
+from tensejax.equilibrium import kkt_residual
+from tensejax.loads import REASONS, allowable_forces, default_grid, direction
+from tensejax.mechanisms.pups3 import MODEL, Loads
+
+RHO = np.array([2.0, 2.0, 2.0])
+RES = 1e-4
+F_MAX = 10.0
+V1, _ = default_grid(12, 4)  # every 30 deg: contains v1 + 2 pi / 3 of every point
+V2 = np.array([-np.pi / 2, -np.pi / 6, np.pi / 6, np.pi / 2])  # both poles: v1 must not matter there
+
+
+def _solve(magnitude, criterion):
+    """Fresh solves from zero load, with the options (hence the compiled function) of allowable_forces."""
+    d = direction(*np.meshgrid(V1, V2, indexing="ij")).reshape(-1, 3)
+    opts = Options(criterion=criterion, min_increment=RES / (2 * F_MAX))
+    return tensejax.solve(RHO, Params(), tripod=magnitude.reshape(-1, 1) * d, options=opts, chunk=d.shape[0])
+
+
+@pytest.fixture(scope="module", params=["exact", "paper"])
+def result(request):
+    r = allowable_forces(RHO, v1=V1, v2=V2, criterion=request.param, f_max=F_MAX, resolution=RES)
+    below = _solve(r.max_force - RES, r.criterion)
+    above = _solve(r.max_force + 2 * RES, r.criterion)
+    return r, below, above
+
+
+def test_shapes_and_reasons(result):
+    r, _, _ = result
+    assert r.max_force.shape == r.reason.shape == (12, 4)
+    assert set(r.reason.ravel()) <= {"cable_slack", "actuator_in_tension", "unstable", "no_convergence", "jump"}
+    assert np.all((r.max_force > 0) & (r.max_force < F_MAX))
+
+
+def test_below_limit_satisfies_every_condition(result):
+    r, below, _ = result
+    assert np.all(np.asarray(below.status) == Status.CONVERGED)
+    assert np.all(np.asarray(below.cable_tension) > 0)  # (1) cables taut
+    assert np.all(np.asarray(below.actuator_force) > 0)  # (2) actuators in compression
+    if r.criterion == "exact":
+        assert np.all(np.asarray(below.min_reduced_hessian_eig) > 0)  # (3) stable
+
+
+def test_above_limit_violates_the_reported_condition(result):
+    r, _, above = result
+    names = {int(k): v for k, v in REASONS.items()}
+    got = np.vectorize(lambda s: names[int(s)])(np.asarray(above.status).reshape(r.max_force.shape))
+    np.testing.assert_array_equal(got, r.reason)
+
+
+def test_threefold_symmetry(result):
+    """Rotating by 2 pi / 3 about z maps the mechanism onto itself (A_i -> A_{i+1}, same springs), so the
+    set repeats every 4 grid columns; both results are bracketed to RES, hence the tolerance."""
+    r, _, _ = result
+    np.testing.assert_allclose(np.roll(r.max_force, 4, axis=0), r.max_force, atol=RES)
+
+
+def test_poles_do_not_depend_on_v1(result):
+    """At v2 = +-pi/2 every v1 is the same direction (Eq. 17)."""
+    r, _, _ = result
+    poles = r.max_force[:, [0, -1]]
+    np.testing.assert_allclose(poles, np.broadcast_to(poles[:1], poles.shape), atol=RES)
+
+
+def _sigma_min(e, magnitude):
+    """Smallest singular value of the KKT matrix dF/dz (Eq. 14) at each solved point, by jax.jacfwd."""
+    d = direction(*np.meshgrid(V1, V2, indexing="ij")).reshape(-1, 3)
+    z = jnp.concatenate([e.q, e.lam], axis=-1)
+
+    def jac(z, f):
+        return jax.jacfwd(lambda w: kkt_residual(MODEL, False, w, (RHO, Params(), Loads(jnp.zeros((3, 3)), f))))(z)
+
+    J = jax.vmap(jac)(z, magnitude.reshape(-1, 1) * d)
+    return np.linalg.svd(np.asarray(J), compute_uv=False)[:, -1].reshape(magnitude.shape)
+
+
+def test_physics_of_the_limits(result):
+    """Just below a cable_slack limit the slackest cable's tension is O(RES) (it reaches 0 at the limit,
+    with d tension / d|f_T| of order 1). Just below a fold (no_convergence) the KKT matrix is nearly
+    singular: its smallest singular value scales as the square root of the distance to the fold,
+    sqrt(RES) ~ 1e-2 times O(1), far below its unloaded value."""
+    r, below, _ = result
+    tension = np.min(np.asarray(below.cable_tension), axis=-1).reshape(r.max_force.shape)
+    slack, fold = r.reason == "cable_slack", r.reason == "no_convergence"
+    assert slack.any() and fold.any()
+    assert np.all(tension[slack] < 1e-2)
+    sigma = _sigma_min(below, r.max_force - RES)
+    zero = np.zeros_like(r.max_force)
+    unloaded = _sigma_min(_solve(zero, r.criterion), zero)
+    assert np.all(sigma[fold] < 0.1 * unloaded[fold])
+
+
+def test_downward_bifurcation():
+    """Straight down the exact criterion stops at a symmetric bifurcation that Newton walks past: with
+    the paper's criterion the same solve just above that limit converges, on a branch whose reduced
+    Hessian has a negative eigenvalue, and the paper's limit lies much higher (Sec. 3.3 reports ~3.3 K)."""
+    exact = allowable_forces(RHO, v1=V1, v2=V2, criterion="exact", f_max=F_MAX, resolution=RES)
+    paper = allowable_forces(RHO, v1=V1, v2=V2, criterion="paper", f_max=F_MAX, resolution=RES)
+    assert np.all(exact.reason[:, 0] == "unstable")
+    past = _solve(exact.max_force + 2 * RES, "paper")
+    status = np.asarray(past.status).reshape(exact.max_force.shape)[:, 0]
+    eig = np.asarray(past.min_reduced_hessian_eig).reshape(exact.max_force.shape)[:, 0]
+    assert np.all(status == Status.CONVERGED) and np.all(eig < 0)
+    assert np.all(paper.max_force[:, 0] > 3 * exact.max_force[:, 0])
+
+
+def test_cli_grid_json_matches_api(capsys):
+    code = run(["forces", "--rho", "2", "2", "2", "--n-v1", "12", "--n-v2", "4", "--json"])
+    assert code == 0
+    d = json.loads(capsys.readouterr().out)
+    assert {"v1", "v2", "max_force", "reason"} <= set(d)
+    r = allowable_forces(RHO, n_v1=12, n_v2=4)
+    np.testing.assert_allclose(d["v1"], r.v1)
+    np.testing.assert_allclose(d["max_force"], r.max_force)
+    assert d["reason"] == r.reason.tolist()
+
+
+def test_cli_direction_matches_grid(capsys):
+    exact = allowable_forces(RHO, v1=V1, v2=V2, criterion="exact", f_max=F_MAX, resolution=RES)
+    code = run(["forces", "--direction", str(V1[1]), str(V2[1]), "--json"])
+    assert code == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["reason"] == exact.reason[1, 1]
+    assert d["max_force"] == pytest.approx(exact.max_force[1, 1], abs=RES)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["forces", "--rho", "0.1", "0.1", "5", "--json"],  # outside the workspace
+        ["forces", "--criterion", "none"],
+        ["forces", "--n-v1", "0"],
+        ["forces", "--direction", "0", "nan"],
+        ["forces", "--resolution", "20"],
+        ["forces", "--K", "-1"],
+    ],
+)
+def test_cli_invalid_input_exits_2(argv, capsys):
+    assert run(argv) == 2
+    assert capsys.readouterr().err.startswith("error:")
