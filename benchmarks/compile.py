@@ -13,6 +13,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -23,24 +24,32 @@ import json, time
 t0 = time.perf_counter()
 import jax, numpy as np, tensejax
 from tensejax import statics
+from tensejax.batch import DEFAULT_CHUNK
 t1 = time.perf_counter()
 rho, params, loads, _ = statics._prepare(np.full(3, 2.0), "rho", tensejax.Params(m=0.02 / 9.81), None, None)
-lowered = statics._solve.lower(rho, params, loads, rho, statics._options(None), 1024, False)
+lowered = statics._solve.lower(rho, params, loads, rho, statics._options(None), DEFAULT_CHUNK, False)
 t2 = time.perf_counter()
 compiled = lowered.compile()
 t3 = time.perf_counter()
 jax.block_until_ready(compiled(rho, params, loads, rho))
 t4 = time.perf_counter()
-print(json.dumps({"import_s": t1 - t0, "trace_lower_s": t2 - t1, "xla_compile_s": t3 - t2, "run_s": t4 - t3,
-                  "first_call_s": t4 - t1}))
+cpu = time.process_time()
+print(json.dumps({"cpu_s": cpu, "import_s": t1 - t0, "trace_lower_s": t2 - t1, "xla_compile_s": t3 - t2,
+                  "run_s": t4 - t3, "first_call_s": t4 - t1}))
 """
 COMMAND = ["solve", "--rho", "2", "2", "2", "--m", str(0.02 / 9.81), "--json"]
 
 
-def _timed(cmd, env) -> float:
-    t = time.perf_counter()
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _timed(cmd, env) -> dict:
+    """Wall and CPU seconds of one process (CPU time shows the cost on a machine shared with others)."""
+    t, c = time.perf_counter(), _cpu()
     subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
-    return time.perf_counter() - t
+    return {"wall_s": time.perf_counter() - t, "cpu_s": _cpu() - c}
 
 
 def main() -> None:
@@ -53,10 +62,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, TENSEJAX_CACHE_DIR=cache)
         e2e = {
-            "no_cache_s": _timed(cli, dict(env, TENSEJAX_NO_CACHE="1")),
-            "cold_cache_s": _timed(cli, env),
-            "warm_cache_s": _timed(cli, env),
-            "import_only_s": _timed([sys.executable, "-c", "import tensejax.cli, tensejax"], env),
+            "no_cache": _timed(cli, dict(env, TENSEJAX_NO_CACHE="1")),
+            "cold_cache": _timed(cli, env),
+            "warm_cache": _timed(cli, env),
+            "import_only": _timed([sys.executable, "-c", "import tensejax.cli, tensejax"], env),
         }
     result = {
         "benchmark": "first-call compile and `tensejax " + " ".join(COMMAND) + "` end to end",

@@ -28,7 +28,7 @@ import scipy.optimize
 
 import tensejax
 from tensejax.equilibrium import actuator_force, kkt_residual
-from tensejax.loads import allowable_forces, default_grid, direction
+from tensejax.loads import MAX_CORRECTION, allowable_forces, default_grid, direction
 from tensejax.mechanisms.pups3 import MODEL, Loads
 
 RHO = jnp.array([2.0, 2.0, 2.0])
@@ -46,7 +46,7 @@ def _peer_functions():
     return res, jac, push
 
 
-def peer_limit(d, z0, fns, step=RES, tol=1e-10, max_jump=0.3):
+def peer_limit(d, z0, fns, step=RES, tol=1e-10, max_jump=MAX_CORRECTION):
     """The paper's incremental procedure in one direction d: largest ||f_T||/K reached and solves used."""
     res, jac, push = fns
 

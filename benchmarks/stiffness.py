@@ -15,6 +15,7 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 
 import jax
@@ -44,9 +45,12 @@ def main() -> None:
     exact, t_exact = timed(lambda: run("exact"))
     fd, t_fd = timed(lambda: run("fd"))
 
-    # the stiffness step alone, from the same converged equilibria (one chunk of the map)
-    x = np.stack(np.meshgrid(exact.x, exact.y) + [np.full((args.n, args.n), args.z)], -1).reshape(-1, 3)
-    eq = inverse(x[: stiffness.MAP_CHUNK], params)
+    print(f"maps: exact {t_exact:.2f} s, fd {t_fd:.2f} s", file=sys.stderr)
+
+    # the stiffness step alone, from the same converged equilibria (one chunk of points inside)
+    X, Y = np.meshgrid(exact.x, exact.y)
+    x = np.stack([X, Y, np.full_like(X, args.z)], -1)[exact.inside][: stiffness.MAP_CHUNK]
+    eq = inverse(x, params)
     rho = eq.rho
     stiffness.compliance_at(eq, params)  # compile
     stiffness.fd_stiffness(rho, params)

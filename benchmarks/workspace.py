@@ -5,8 +5,8 @@
 Volume: tensejax slice sum (Sec. 4.6, dz = 0.01, chords exact in y) and its Monte Carlo check, against a
 NumPy loop over the same slices counting a 2-D grid of cells. Loaded workspace (gravity m g = 0.0196 K):
 batched ``tensejax.inverse`` against a per-point ``scipy.optimize.root`` on the same KKT equations (Eqs. 14
-and 16), full load at once from the same closed-form warm start. Prints JSON; times are warm (after a
-compile run), best of the repeats.
+and 16), full load at once from the same closed-form warm start, on points where tensejax found a stable
+equilibrium. Prints JSON; times are warm (after a compile run), best of the repeats.
 """
 
 from __future__ import annotations
@@ -106,7 +106,7 @@ def main():
     params = Params(m=0.002)  # m g = 0.0196 K
     n_chunks = ws.loaded_chunks(r, args.spacing)
     t_loaded, lw = best_of(lambda: ws.loaded_workspace(r, params, spacing=args.spacing), repeat=1)
-    pts = lw["points"].reshape(-1, 3)[lw["unloaded_inside"].ravel()][: args.peer_points]
+    pts = lw["points"].reshape(-1, 3)[lw["inside"].ravel()][: args.peer_points]  # stable at full load
     rho_tj = np.asarray(tensejax.inverse(pts, params).rho)
     t_peer, rho_sp = best_of(lambda: scipy_inverse(pts, params), repeat=1)
     ok = np.all(np.isfinite(rho_sp), axis=1) & np.all(np.isfinite(rho_tj), axis=1)

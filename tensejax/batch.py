@@ -9,10 +9,10 @@ import jax
 import jax.numpy as jnp
 from jax.sharding import PartitionSpec
 
-# Points per vmapped chunk. The solver loop holds no LAPACK custom call (see equilibrium.lu_solve), which
-# wedged the XLA CPU runtime on chunks above ~500 points; larger chunks amortise per-op overhead but a
-# chunk runs as long as its slowest lane (a fold), so the gain levels off (benchmarks/README.md).
-DEFAULT_CHUNK = 1024
+# Points per vmapped chunk. The solver loop holds no LAPACK custom call (see equilibrium.lu_solve), so
+# larger chunks no longer wedge the XLA CPU runtime, but they are slower per point on CPU (working set
+# beyond the caches; benchmarks/README.md), and a chunk runs as long as its slowest lane (a fold).
+DEFAULT_CHUNK = 256
 
 
 def _chunked(fn, flat, n: int, chunk: int):

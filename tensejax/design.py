@@ -257,6 +257,7 @@ def problem(name: str = "stiffness", *, grid: int = 8, target=(0.5, 0.5, 2.4), l
             jnp.asarray([[0.0, 0.0, -load]]),
             load_margin,
             "adam",
+            0.02,
         )
     raise ValueError(f"unknown objective {name!r}; choose one of {', '.join(OBJECTIVES)}")
 

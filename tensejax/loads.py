@@ -35,6 +35,21 @@ REASONS = {
 }
 
 
+#: Largest corrector move in q for a continuation step to count as continuous. The engine's default (0.3)
+#: lets a large early increment land past a fold on another branch unnoticed (at rho = [2, 2, 2],
+#: v1 = -50 deg, v2 = 15 deg it reported 0.304 K instead of the fold at 0.157 K, breaking the threefold
+#: symmetry); 0.05 rejects such steps, which then halve, while genuine motion per step stays far smaller.
+MAX_CORRECTION = 0.05
+
+
+def continuation_options(criterion: str, f_max: float, resolution: float, gravity: bool = False) -> Options:
+    """Solver options of :func:`allowable_forces`. Without gravity the smallest load-factor increment
+    brackets the limit to ``resolution``: continuation stops with the limit in (t, t + dt) f_max,
+    dt < 2 min_increment (see :func:`tensejax.equilibrium.continuation`)."""
+    opts = Options(criterion=criterion, max_correction=MAX_CORRECTION)
+    return opts if gravity else opts._replace(min_increment=resolution / (2.0 * f_max))
+
+
 class AllowableForces(NamedTuple):
     """The allowable set on a grid of directions (Fig. 5).
 
@@ -149,16 +164,15 @@ def allowable_forces(
     if not bool(warm_start(rho, params)[1]):
         raise ValueError(f"rho={rho.tolist()} is outside the workspace (no unloaded equilibrium, Eq. 25)")
 
-    if float(params.m) * float(params.g) == 0.0:
-        # limit in (t, t + dt) f_max with dt < 2 min_increment when continuation stops (equilibrium.py)
-        opts = Options(criterion=criterion, min_increment=resolution / (2.0 * f_max))
+    gravity = float(params.m) * float(params.g) != 0.0
+    opts = continuation_options(criterion, f_max, resolution, gravity)
+    if not gravity:
         status, t = _solve_all(rho, params, f_max * K * d, opts, chunk, progress)
         lo = np.where(status == Status.CONVERGED, 1.0, t) * f_max
     else:
-        opts = Options(criterion=criterion)
         status, _ = _solve_all(rho, params, f_max * K * d, opts, chunk, progress)
         lo, hi = np.zeros(len(d)), np.full(len(d), f_max)
-        for _ in range(_rounds(f_max, resolution, True) - 1):
+        for _ in range(_rounds(f_max, resolution, gravity) - 1):
             mid = 0.5 * (lo + hi)
             s, _ = _solve_all(rho, params, (mid * K)[:, None] * d, opts, chunk, progress)
             ok = s == Status.CONVERGED

@@ -257,7 +257,7 @@ def design_history(result: dict):
     ax0.set(xlabel="step", ylabel=f"objective ({result['sense']}imise)", title=result["objective"])
     for k in result["free"]:
         ax1.plot(steps, [h["design"][k] for h in history], marker="o", ms=3, label=k)
-    ax1.set(xlabel="step", ylabel="design variable (K, K_base: units of the paper's K; L: length)")
+    ax1.set(xlabel="step", ylabel="K, K_base (paper's K = 1); L", title="design variables")
     ax1.legend()
     fig.suptitle(f"verified optimum: {result['objective_final']:.4g} (from {result['objective_initial']:.4g})")
     return fig

@@ -357,29 +357,31 @@ def test_load_beyond_the_limit_is_reported(sweeps, half):
 
 @pytest.mark.parametrize("half", [0, 1])
 def test_the_limit_is_genuine(sweeps, half):
-    """Near the reported limit the smallest reduced-Hessian eigenvalue (recomputed independently)
-    tends to 0 and, slightly past it, SciPy's minimiser started at the last equilibrium leaves the
-    branch, while slightly before it stays on it."""
+    """At the last equilibrium reported for the first failing load, the smallest reduced-Hessian
+    eigenvalue (recomputed independently) is nearly 0; 1 % beyond that load SciPy's minimiser started
+    there leaves for a distant configuration, while 1 % below it stays close (a fold moves ~sqrt)."""
     level, rho, params, tripod, e = sweeps
     h = len(level)
     idx = half * h + np.arange(h)
     fail = np.asarray(e.status)[idx] != CONVERGED
-    last_ok = int(idx[np.argmax(fail) - 1])
-    r, p, loads = point(last_ok, rho, params, np.zeros((N, 3, 3)), tripod)
-    q = np.asarray(e.q[last_ok])
-    eig0 = reduced_hessian(np.asarray(e.q[idx[0]]), *point(int(idx[0]), rho, params, np.zeros((N, 3, 3)), tripod))
-    eig = reduced_hessian(q, r, p, loads)
-    assert 0 < eig < 0.05 * eig0
-    x_last = np.asarray(e.x[last_ok])
+    i, i0 = int(idx[np.argmax(fail)]), int(idx[0])
+    t = float(e.load_factor[i])
+    r, p, loads = point(i, rho, params, np.zeros((N, 3, 3)), tripod)
 
-    def scaled(f):
+    def scaled(f):  # the loads of point i times f
         return p._replace(m=p.m * f), pups3.Loads(loads.forces * f, loads.tripod * f)
 
-    before = scipy_minimum(q, r, *scaled(0.99))
-    after = scipy_minimum(q, r, *scaled(1.05))
-    near = np.linalg.norm(np.asarray(pups3.output(jnp.array(before), r)) - x_last)
-    far = np.linalg.norm(np.asarray(pups3.output(jnp.array(after), r)) - x_last)
-    assert near < 0.05 and far > 4 * near
+    q = np.asarray(e.q[i])
+    eig0 = reduced_hessian(np.asarray(e.q[i0]), *point(i0, rho, params, np.zeros((N, 3, 3)), tripod))
+    eig = reduced_hessian(q, r, *scaled(t))
+    assert 0 < eig < 0.01 * eig0
+    np.testing.assert_allclose(e.min_reduced_hessian_eig[i], eig, rtol=1e-6)
+    x_last = np.asarray(e.x[i])
+    near, far = (
+        np.linalg.norm(np.asarray(pups3.output(jnp.array(scipy_minimum(q, r, *scaled(t * f))), r)) - x_last)
+        for f in (0.99, 1.01)
+    )
+    assert near < 0.1 and far > 0.5 and far > 10 * near
 
 
 @pytest.mark.parametrize(

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 import tensejax
-from tensejax import Options, Params, Status
+from tensejax import Params, Status
 from tensejax.cli import run
 from tensejax.equilibrium import kkt_residual
-from tensejax.loads import REASONS, allowable_forces, default_grid, direction
+from tensejax.loads import REASONS, allowable_forces, continuation_options, default_grid, direction
 from tensejax.mechanisms.pups3 import MODEL, Loads
 
 RHO = np.array([2.0, 2.0, 2.0])
@@ -29,7 +29,7 @@ V2 = np.array([-np.pi / 2, -np.pi / 6, np.pi / 6, np.pi / 2])  # both poles: v1 
 def _solve(magnitude, criterion):
     """Fresh solves from zero load, with the options (hence the compiled function) of allowable_forces."""
     d = direction(*np.meshgrid(V1, V2, indexing="ij")).reshape(-1, 3)
-    opts = Options(criterion=criterion, min_increment=RES / (2 * F_MAX))
+    opts = continuation_options(criterion, F_MAX, RES)
     return tensejax.solve(RHO, Params(), tripod=magnitude.reshape(-1, 1) * d, options=opts, chunk=d.shape[0])
 
 
