@@ -46,7 +46,7 @@ def main(argv=None) -> dict:
         return value, [getattr(grad, k) for k in p.free]
 
     def value(design):
-        return p.objective(D._analyse(D._as_design(design), p.poses, p.tripod))
+        return p.objective(D.analysis(p, design))
 
     def finite_differences(h=1e-4):
         v0 = value(d)
@@ -67,6 +67,7 @@ def main(argv=None) -> dict:
     g_imp, g_fd = np.array([float(x) for x in g_imp]), np.array([float(x) for x in g_fd])
     result = {
         "benchmark": "design step (value and gradient of the soft-min stiffness over a pose grid)",
+        "chunk": D.CHUNK,
         "grid": f"{args.grid}x{args.grid}",
         "poses": args.grid**2,
         "variables": list(p.free),
@@ -78,7 +79,7 @@ def main(argv=None) -> dict:
         "gradient_rel_difference": float(np.linalg.norm(g_imp - g_fd) / np.linalg.norm(g_fd)),
         "objective": float(v_imp),
         "objective_fd_run": float(v_fd),
-        "failed_points": int(jnp.sum(~D._analyse(d, p.poses, p.tripod).converged)),
+        "failed_points": int(jnp.sum(~D.analysis(p, d).converged)),
         "repeat": args.repeat,
         "machine": {
             "platform": platform.platform(),

@@ -59,9 +59,9 @@ def peer_limit(d, z0, fns, step=RES, tol=1e-10, max_jump=MAX_CORRECTION):
     z, magnitude, solves = z0, 0.0, 0
     while True:
         f = jnp.asarray((magnitude + step) * d)
-        sol = scipy.optimize.root(res_np, z, args=(f,), jac=jac_np, method="hybr", tol=1e-14)
+        sol = scipy.optimize.root(res_np, z, args=(f,), jac=jac_np, method="hybr", tol=1e-12)
         solves += 1
-        ok = sol.success and np.max(np.abs(np.asarray(res(sol.x, f)))) <= tol
+        ok = np.max(np.abs(np.asarray(res(sol.x, f)))) <= tol  # converged (MINPACK's own flag is too strict)
         ok = ok and np.max(np.abs(sol.x[:9] - z[:9])) <= max_jump
         ok = ok and np.all(sol.x[9:] > 0) and np.all(np.asarray(push(sol.x, f)) > 0)
         if not ok:

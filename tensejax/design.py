@@ -34,6 +34,7 @@ from .statics import inverse
 
 HOME = (0.0, 0.0, 2.0)  # the home pose, on the mechanism's axis of symmetry
 OPTIONS = Options(tol=1e-12)  # tight: central differences of the objectives check the gradients to 1e-6
+CHUNK = 256  # poses per compiled solver call (the engine's chunk: larger vmapped batches can wedge XLA on CPU)
 
 
 class Design(NamedTuple):
@@ -292,12 +293,33 @@ def _as_design(design: Design) -> Design:
     return Design(*(jnp.asarray(v, dtype=float) for v in design))
 
 
+def _chunks(problem: Problem) -> list[slice]:
+    n = problem.poses.shape[0]
+    return [slice(i, min(i + CHUNK, n)) for i in range(0, n, CHUNK)]
+
+
 def evaluate(problem: Problem, design: Design):
-    """(objective, failed points, gradient as a Design) by implicit differentiation of every equilibrium."""
-    (k, margin), pullback, converged = _linearise(_as_design(design), problem.poses, problem.tripod)
+    """(objective, failed points, gradient as a Design) by implicit differentiation of every equilibrium.
+
+    The poses go through the solver in chunks of at most :data:`CHUNK`; the objective couples them (a
+    soft-min), so its cotangent is split back over the chunks' pullbacks and their gradients summed."""
+    d = _as_design(design)
+    chunks = _chunks(problem)
+    parts = [_linearise(d, problem.poses[c], problem.tripod[c]) for c in chunks]
+    k = jnp.concatenate([out[0] for out, _, _ in parts])
+    margin = jnp.concatenate([out[1] for out, _, _ in parts])
+    converged = jnp.concatenate([conv for _, _, conv in parts])
     obj = lambda k, m: problem.objective(PoseAnalysis(k, m, converged))  # noqa: E731
-    value, cotangent = jax.value_and_grad(obj, argnums=(0, 1))(k, margin)
-    return value, jnp.sum(~converged), _pull(pullback, cotangent)
+    value, (ck, cm) = jax.value_and_grad(obj, argnums=(0, 1))(k, margin)
+    grads = [_pull(pullback, (ck[c], cm[c])) for (_, pullback, _), c in zip(parts, chunks, strict=True)]
+    return value, jnp.sum(~converged), jax.tree.map(lambda *g: sum(g), *grads)
+
+
+def analysis(problem: Problem, design: Design) -> PoseAnalysis:
+    """The :class:`PoseAnalysis` of ``problem``'s poses at ``design``, solved without differentiation."""
+    d = _as_design(design)
+    parts = [_analyse(d, problem.poses[c], problem.tripod[c]) for c in _chunks(problem)]
+    return jax.tree.map(lambda *a: jnp.concatenate(a), *parts)
 
 
 def gradient_check(problem: Problem, design: Design, rel_step: float = 1e-4) -> dict:
@@ -389,7 +411,7 @@ def _move(problem: Problem, design: Design, updates: dict, t: float) -> Design:
 
 def verify(problem: Problem, design: Design) -> dict:
     """Re-solve at ``design`` from scratch, without differentiation: objective, failed points, constraints."""
-    a = _analyse(_as_design(design), problem.poses, problem.tripod)
+    a = analysis(problem, design)
     failed = int(jnp.sum(~a.converged))
     constraints = constraint_report(design, problem.bounds)
     return {

@@ -109,8 +109,93 @@ def rows_closed_forms(ctx: Context) -> list[dict]:
     ]
 
 
-ROWS: list[Callable[[Context], list[dict]]] = [rows_closed_forms]
-FIGURES: list[Callable[[Context], list[str]]] = []
+# --- Sec. 4.5-4.6 and 4.8: workspace and stability -----------------------------------------------
+
+
+def rows_workspace(ctx: Context) -> list[dict]:
+    """The ~70 cubic units of Sec. 4.6 against the slice sum and a Monte Carlo check."""
+    from . import workspace as ws
+
+    r = ws.Range(L=ctx.params.L)
+    v, mc = ws.volume(r, dz=0.01), ws.volume_monte_carlo(r)
+    wide = ws.volume(r._replace(rho_max=4.0), dz=0.01)["volume"]
+    shell = 2 / 3 * np.pi * (r.rho_max**3 - r.rho_min**3)
+    rel = abs(v["volume"] - mc["volume"]) / v["volume"]
+    return [
+        row(
+            "Cartesian workspace volume, L = sqrt(2)/2, rho in [1.5, 3]", "Sec. 4.6, Fig. 9", "approximately 70",
+            f"{v['volume']:.4f} (z > 0), {2 * v['volume']:.4f} (both sides)", False,
+            f"slice sum with dz = 0.01 as in the paper ({len(v['z'])} slices); independent Monte Carlo check "
+            f"{mc['volume']:.4f} +- {mc['stderr']:.4f} ({rel:.2%} apart). 70 is impossible for this range: the "
+            f"workspace lies inside one half spherical shell of volume (2/3)pi(3^3 - 1.5^3) = {shell:.2f}. "
+            f"The nearest variant found is rho in [1.5, 4]: {wide:.2f} for z > 0. Shown by `tensejax workspace "
+            f"--json`.",
+        )
+    ]
+
+
+def rows_stability(ctx: Context) -> list[dict]:
+    """Eq. 65 (signs of N_1..N_11 at rho = 2) and Eqs. 48-53 against the numerical Hessian (Eqs. 41-46)."""
+    from . import stability as st
+
+    rho = jnp.full(3, 2.0)
+    signs = tuple(int(v) for v in np.asarray(st.sign_table(rho, ctx.params.L)))
+    minors = np.asarray(st.leading_minors(st.minimal_hessian(rho, ctx.params.K, ctx.params.L)))
+    closed_minors = np.asarray(closed.det_H(rho, ctx.params.K, ctx.params.L))
+    rel = float(np.max(np.abs(minors - closed_minors) / np.abs(minors)))
+    sym = {1: "+", -1: "-"}
+    smap = st.stability_map(_range(ctx), n=12)
+    return [
+        row("Signs of N_1..N_11 at rho = [2, 2, 2]", "Eq. 65", " ".join(sym[v] for v in st.EQ65_SIGNS),
+            " ".join(sym.get(v, "0") for v in signs), signs == st.EQ65_SIGNS,
+            "N_i from Eqs. 54-64; N_3 (Eq. 56, garbled in the source text) reconstructed exactly from det H_3 "
+            "(see tensejax.closed.N)"),
+        row("det H_1..H_6 in closed form", "Eqs. 48-53", "positive at rho = 2", f"max relative error vs numeric "
+            f"leading minors {rel:.1e}; all positive: {bool(np.all(minors > 0))}", rel < 1e-8 and bool(np.all(minors > 0)),
+            "jax.hessian of U in the minimal coordinates (Eqs. 41-44) at the closed-form equilibrium"),
+        row("Every unloaded equilibrium in the workspace is a stable minimum", "Sec. 4.8",
+            "proved graphically (N_i surfaces do not enter the workspace)",
+            f"min reduced-Hessian eigenvalue {smap['minimum']:.2e} K over "
+            f"{int(np.isfinite(smap['min_eig']).sum())} grid points with S1 > 0", smap["minimum"] > 0,
+            "general-case test: Z^T Hess(eta) Z positive definite, on a 12^3 grid of [1.5, 3]^3; it tends to 0 "
+            "only on S1 = 0 (figure stability_map)"),
+    ]
+
+
+def _range(ctx: Context):
+    from . import workspace as ws
+
+    return ws.Range(L=ctx.params.L)
+
+
+def _save(fig, ctx: Context, name: str) -> list[str]:
+    """Write ``fig`` as ``name``.png and ``name``.pdf into the output folder."""
+    from . import plot
+
+    fig.savefig(os.path.join(ctx.out, f"{name}.png"), dpi=130, bbox_inches="tight")
+    plot.save(fig, os.path.join(ctx.out, f"{name}.pdf"))
+    return [f"{name}.png", f"{name}.pdf"]
+
+
+def figures_workspace(ctx: Context) -> list[str]:
+    """Figs. 8 and 9, the stability map, and the loaded workspace beside the unloaded one."""
+    from . import plot
+    from . import stability as st
+    from . import workspace as ws
+
+    r = _range(ctx)
+    v = ws.volume(r, dz=0.01)
+    heights = np.linspace(v["z_range"][0], v["z_range"][1], 7)[1:-1]
+    names = _save(plot.fig8_actuator_workspace(r.L), ctx, "fig8")
+    names += _save(plot.fig9_cartesian_slices([(z, *ws.slice_grid(z, r)) for z in heights], r, v["volume"]), ctx, "fig9")
+    names += _save(plot.stability_map(st.stability_map(r, n=12)), ctx, "stability_map")
+    loaded = ws.loaded_workspace(r, ctx.params._replace(m=0.02 / ctx.params.g), spacing=0.3)
+    names += _save(plot.loaded_vs_unloaded(loaded, title="gravity m g = 0.02 K"), ctx, "loaded_workspace")
+    return names
+
+
+ROWS: list[Callable[[Context], list[dict]]] = [rows_closed_forms, rows_workspace, rows_stability]
+FIGURES: list[Callable[[Context], list[str]]] = [figures_workspace]
 
 
 def reproduce(out: str, progress=None) -> dict:

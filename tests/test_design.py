@@ -7,6 +7,7 @@ solver and its pullback; the notebook reuses them through a persistent compilati
 """
 
 import json
+import os
 import tempfile
 from pathlib import Path
 
@@ -24,7 +25,7 @@ from tensejax import design as D
 from tensejax.equilibrium import kkt_residual, reduced_hessian_min_eig
 from tensejax.mechanisms.pups3 import MODEL
 
-CACHE = tempfile.mkdtemp(prefix="tensejax-xla-")
+CACHE = os.path.join(tempfile.gettempdir(), "tensejax-xla-cache")  # compiled solvers, shared with the notebook
 jax.config.update("jax_compilation_cache_dir", CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
@@ -62,7 +63,7 @@ def test_gradient_matches_jaxopt_reverse_mode_implicit_differentiation(problems)
             z = z - jnp.linalg.solve(jax.jacfwd(residual)(z, theta), residual(z, theta))
         return z
 
-    solver = jaxopt.implicit_diff.custom_root(residual)(newton)
+    solver = jaxopt.implicit_diff.custom_root(residual, solve=jaxopt.linear_solve.solve_lu)(newton)
     e = tensejax.inverse(x, p.initial.params(), tripod=tripod)
     z0 = jnp.concatenate([e.q, e.lam, e.rho])
 
@@ -74,10 +75,10 @@ def test_gradient_matches_jaxopt_reverse_mode_implicit_differentiation(problems)
         return reduced_hessian_min_eig(J[:9, :9], J[9:12, :9])
 
     free = {k: jnp.asarray(float(getattr(p.initial, k))) for k in p.free}
-    g_jaxopt = jax.grad(margin)(free)
+    g_jaxopt = jax.jit(jax.grad(margin))(free)
     value, failed, g = D.evaluate(p, p.initial)
     assert int(failed) == 0
-    np.testing.assert_allclose(float(value), float(margin(free)), rtol=1e-10)  # same equilibrium
+    np.testing.assert_allclose(float(value), float(jax.jit(margin)(free)), rtol=1e-10)  # same equilibrium
     for k in p.free:  # two exact implementations of the same derivative: round-off only
         np.testing.assert_allclose(float(getattr(g, k)), float(g_jaxopt[k]), rtol=1e-8, atol=1e-12)
 

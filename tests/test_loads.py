@@ -86,7 +86,7 @@ def _sigma_min(e, magnitude):
     def jac(z, f):
         return jax.jacfwd(lambda w: kkt_residual(MODEL, False, w, (RHO, Params(), Loads(jnp.zeros((3, 3)), f))))(z)
 
-    J = jax.vmap(jac)(z, magnitude.reshape(-1, 1) * d)
+    J = jax.jit(jax.vmap(jac))(z, magnitude.reshape(-1, 1) * d)
     return np.linalg.svd(np.asarray(J), compute_uv=False)[:, -1].reshape(magnitude.shape)
 
 
