@@ -216,7 +216,7 @@ def _cmd_reproduce(args) -> int:
     from . import report
     from .progress import Progress
 
-    with Progress("reproduce", len(report.ROWS) + len(report.FIGURES), delay=0.0) as bar:
+    with Progress("reproduce", len(report.SECTIONS), delay=0.0) as bar:
         result = report.reproduce(args.out, progress=bar)
     if args.json:
         print_json(result)
@@ -418,8 +418,10 @@ def _cmd_forces(args) -> int:
     else:
         i, j = np.unravel_index(np.argmax(r.max_force), r.max_force.shape)
         k, m = np.unravel_index(np.argmin(r.max_force), r.max_force.shape)
-        print(f"{r.max_force.size} directions, criterion {r.criterion}: |f_T|/K from {r.max_force[k, m]:.4f} "
-              f"(v1={r.v1[k]:.4f}, v2={r.v2[m]:.4f}) to {r.max_force[i, j]:.4f} (v1={r.v1[i]:.4f}, v2={r.v2[j]:.4f})")
+        print(
+            f"{r.max_force.size} directions, criterion {r.criterion}: |f_T|/K from {r.max_force[k, m]:.4f} "
+            f"(v1={r.v1[k]:.4f}, v2={r.v2[m]:.4f}) to {r.max_force[i, j]:.4f} (v1={r.v1[i]:.4f}, v2={r.v2[j]:.4f})"
+        )
         names, counts = np.unique(r.reason, return_counts=True)
         print("limited by: " + ", ".join(f"{n} {c}" for n, c in zip(names, counts, strict=True)))
     return 0

@@ -34,7 +34,8 @@ from .statics import inverse
 
 HOME = (0.0, 0.0, 2.0)  # the home pose, on the mechanism's axis of symmetry
 OPTIONS = Options(tol=1e-12)  # tight: central differences of the objectives check the gradients to 1e-6
-CHUNK = 256  # poses per compiled solver call (the engine's chunk: larger vmapped batches can wedge XLA on CPU)
+CHUNK = 64  # poses per compiled solver call: the default 8 x 8 grid is one, larger grids reuse it (vmapped
+# batches of 256 differentiated solves wedged XLA's CPU runtime here, as larger ones do in the engine)
 
 
 class Design(NamedTuple):

@@ -99,7 +99,8 @@ class Equilibrium(NamedTuple):
 # --- small dense linear algebra, unrolled ---------------------------------------------------------
 # Written with static slices and elementwise jnp ops over a static size, so that vmap turns them into
 # structure-of-arrays code along the batch axis: no LAPACK custom call (getrf, geqrf, syevd) runs
-# inside the continuation loop, where batched custom calls are slow and wedged the XLA CPU runtime.
+# inside the continuation loop, where batched custom calls hop threads and where large vmapped chunks
+# were seen to hang the XLA CPU runtime.
 
 
 def lu_solve(M, B):
@@ -122,8 +123,9 @@ def lu_solve(M, B):
 
 
 def reduced_hessian(H, A):
-    """Z^T H Z with Z an orthonormal basis of null(A) (A m x n, full row rank): Householder
-    reflections P_k turn A^T into [R; 0], and the trailing (n - m) block of P H P is Z^T H Z."""
+    """Z^T H Z with Z an orthonormal basis of null(A) (A m x n, full row rank), the reduced Hessian of
+    the stability test (general form of Sec. 4.8, Eqs. 45-47): Householder reflections P_k turn A^T
+    into [R; 0], and the trailing (n - m) block of P H P is Z^T H Z."""
     n, m = A.shape[1], A.shape[0]
     V = A.T
     for k in range(m):

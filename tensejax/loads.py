@@ -187,10 +187,13 @@ def progress_total(n_directions: int, params: Params = Params(), f_max: float = 
     return n_directions * _rounds(f_max, resolution, float(params.m) * float(params.g) != 0.0)
 
 
-def single_direction(rho, params: Params, v1: float, v2: float, **kwargs) -> tuple[float, str]:
-    """(max ||f_T||/K, reason) for one direction (Eq. 17)."""
-    r = allowable_forces(rho, params, v1=[v1], v2=[v2], **kwargs)
-    return float(r.max_force[0, 0]), str(r.reason[0, 0])
-
-
-__all__ = ["REASONS", "AllowableForces", "allowable_forces", "default_grid", "direction", "single_direction"]
+__all__ = [
+    "MAX_CORRECTION",
+    "REASONS",
+    "AllowableForces",
+    "allowable_forces",
+    "continuation_options",
+    "default_grid",
+    "direction",
+    "progress_total",
+]

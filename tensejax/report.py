@@ -1,9 +1,9 @@
 """The paper-versus-tensejax report: one row per claim of the paper, each computed by the run that
 writes it, and the figures of ``tensejax reproduce``.
 
-A row is a dict: ``claim``, ``where`` (section / equation / figure), ``paper`` (the paper's value),
+Each section returns its rows and the names of the figures it wrote. A row is a dict: ``claim``, ``where`` (section / equation / figure), ``paper`` (the paper's value),
 ``tensejax`` (ours), ``verdict`` (``agreed`` or ``differs``) and ``note`` (how it was computed, why it
-differs). Row functions take the shared :class:`Context` and return rows.
+differs).
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def _fmt(v) -> str:
 # --- Sec. 4.1-4.2 and 4.7: the closed forms against the numerical equilibria ------------------------
 
 
-def rows_closed_forms(ctx: Context) -> list[dict]:
+def section_closed_forms(ctx: Context) -> tuple[list[dict], list[str]]:
     """Eq. 1, Sec. 4.1 (xi_i and pure translation), Eqs. 22-28, Eqs. 39-40 on the sample of ``ctx``."""
     p = ctx.params
     ok = np.asarray(ctx.eq.status) == 0
@@ -91,40 +91,78 @@ def rows_closed_forms(ctx: Context) -> list[dict]:
     )
     tol = 1e-9
     return [
-        row("Rotation between base and effector triangles", "Eq. 1", "5pi/6", f"max |phi - 5pi/6| = {phi_err:.2e}",
-            phi_err < tol, sample),
-        row("xi_i = sqrt(3)L/3 and pure translation of the effector", "Sec. 4.1",
+        row(
+            "Rotation between base and effector triangles",
+            "Eq. 1",
+            "5pi/6",
+            f"max |phi - 5pi/6| = {phi_err:.2e}",
+            phi_err < tol,
+            sample,
+        ),
+        row(
+            "xi_i = sqrt(3)L/3 and pure translation of the effector",
+            "Sec. 4.1",
             "xi_i = sqrt(3)L/3; C1C2C3 parallel to the base",
             f"max |xi - sqrt(3)L/3| = {xi_err:.2e}; max out-of-plane offset {tilt:.2e}",
-            xi_err < tol and tilt < tol, sample),
-        row("Direct static problem in closed form", "Eqs. 22-25", "x(rho)", f"max |x - x_closed| = {x_err:.2e}",
-            x_err < tol, sample),
-        row("Inverse static problem in closed form", "Eqs. 26-28", "rho(x)",
-            f"max |rho_numeric - rho| = {rho_err:.2e}", rho_err < tol,
-            "numerical inverse statics (Eqs. 14 + 16) at x = x_closed(rho) on the same sample"),
-        row("Actuator forces f = K rho (compression)", "Eq. 39", "K rho_i", f"max error {f_err:.2e}",
-            f_err < tol, sample + "; force = d eta / d rho (envelope theorem)"),
-        row("Cable tensions sqrt(3)KL/3, constant", "Eq. 40", f"{SQRT3 * p.K * p.L / 3:.6f}",
-            f"max error {t_err:.2e}", t_err < tol, sample + "; tension = 2 lambda L"),
-    ]
+            xi_err < tol and tilt < tol,
+            sample,
+        ),
+        row(
+            "Direct static problem in closed form",
+            "Eqs. 22-25",
+            "x(rho)",
+            f"max |x - x_closed| = {x_err:.2e}",
+            x_err < tol,
+            sample,
+        ),
+        row(
+            "Inverse static problem in closed form",
+            "Eqs. 26-28",
+            "rho(x)",
+            f"max |rho_numeric - rho| = {rho_err:.2e}",
+            rho_err < tol,
+            "numerical inverse statics (Eqs. 14 + 16) at x = x_closed(rho) on the same sample",
+        ),
+        row(
+            "Actuator forces f = K rho (compression)",
+            "Eq. 39",
+            "K rho_i",
+            f"max error {f_err:.2e}",
+            f_err < tol,
+            sample + "; force = d eta / d rho (envelope theorem)",
+        ),
+        row(
+            "Cable tensions sqrt(3)KL/3, constant",
+            "Eq. 40",
+            f"{SQRT3 * p.K * p.L / 3:.6f}",
+            f"max error {t_err:.2e}",
+            t_err < tol,
+            sample + "; tension = 2 lambda L",
+        ),
+    ], []
 
 
 # --- Sec. 4.5-4.6 and 4.8: workspace and stability -----------------------------------------------
 
 
-def rows_workspace(ctx: Context) -> list[dict]:
-    """The ~70 cubic units of Sec. 4.6 against the slice sum and a Monte Carlo check."""
+def section_workspace(ctx: Context) -> tuple[list[dict], list[str]]:
+    """The ~70 cubic units of Sec. 4.6 against the slice sum and a Monte Carlo check; Figs. 8 and 9 and
+    the loaded workspace beside the unloaded one."""
+    from . import plot
     from . import workspace as ws
 
-    r = ws.Range(L=ctx.params.L)
+    r = _range(ctx)
     v, mc = ws.volume(r, dz=0.01), ws.volume_monte_carlo(r)
     wide = ws.volume(r._replace(rho_max=4.0), dz=0.01)["volume"]
     shell = 2 / 3 * np.pi * (r.rho_max**3 - r.rho_min**3)
     rel = abs(v["volume"] - mc["volume"]) / v["volume"]
-    return [
+    rows = [
         row(
-            "Cartesian workspace volume, L = sqrt(2)/2, rho in [1.5, 3]", "Sec. 4.6, Fig. 9", "approximately 70",
-            f"{v['volume']:.4f} (z > 0), {2 * v['volume']:.4f} (both sides)", False,
+            "Cartesian workspace volume, L = sqrt(2)/2, rho in [1.5, 3]",
+            "Sec. 4.6, Fig. 9",
+            "approximately 70",
+            f"{v['volume']:.4f} (z > 0), {2 * v['volume']:.4f} (both sides)",
+            False,
             f"slice sum with dz = 0.01 as in the paper ({len(v['z'])} slices); independent Monte Carlo check "
             f"{mc['volume']:.4f} +- {mc['stderr']:.4f} ({rel:.2%} apart). 70 is impossible for this range: the "
             f"workspace lies inside one half spherical shell of volume (2/3)pi(3^3 - 1.5^3) = {shell:.2f}. "
@@ -132,10 +170,19 @@ def rows_workspace(ctx: Context) -> list[dict]:
             f"--json`.",
         )
     ]
+    heights = np.linspace(v["z_range"][0], v["z_range"][1], 7)[1:-1]
+    names = _save(plot.fig8_actuator_workspace(r.L), ctx, "fig8")
+    slices = [(z, *ws.slice_grid(z, r)) for z in heights]
+    names += _save(plot.fig9_cartesian_slices(slices, r, v["volume"]), ctx, "fig9")
+    loaded = ws.loaded_workspace(r, ctx.params._replace(m=0.02 / ctx.params.g), spacing=0.3)
+    names += _save(plot.loaded_vs_unloaded(loaded, title="gravity m g = 0.02 K"), ctx, "loaded_workspace")
+    return rows, names
 
 
-def rows_stability(ctx: Context) -> list[dict]:
-    """Eq. 65 (signs of N_1..N_11 at rho = 2) and Eqs. 48-53 against the numerical Hessian (Eqs. 41-46)."""
+def section_stability(ctx: Context) -> tuple[list[dict], list[str]]:
+    """Eq. 65 (signs of N_1..N_11 at rho = 2), Eqs. 48-53 against the numerical Hessian (Eqs. 41-46) and
+    the stability map over the actuator workspace."""
+    from . import plot
     from . import stability as st
 
     rho = jnp.full(3, 2.0)
@@ -145,21 +192,124 @@ def rows_stability(ctx: Context) -> list[dict]:
     rel = float(np.max(np.abs(minors - closed_minors) / np.abs(minors)))
     sym = {1: "+", -1: "-"}
     smap = st.stability_map(_range(ctx), n=12)
-    return [
-        row("Signs of N_1..N_11 at rho = [2, 2, 2]", "Eq. 65", " ".join(sym[v] for v in st.EQ65_SIGNS),
-            " ".join(sym.get(v, "0") for v in signs), signs == st.EQ65_SIGNS,
+    rows = [
+        row(
+            "Signs of N_1..N_11 at rho = [2, 2, 2]",
+            "Eq. 65",
+            " ".join(sym[v] for v in st.EQ65_SIGNS),
+            " ".join(sym.get(v, "0") for v in signs),
+            signs == st.EQ65_SIGNS,
             "N_i from Eqs. 54-64; N_3 (Eq. 56, garbled in the source text) reconstructed exactly from det H_3 "
-            "(see tensejax.closed.N)"),
-        row("det H_1..H_6 in closed form", "Eqs. 48-53", "positive at rho = 2", f"max relative error vs numeric "
-            f"leading minors {rel:.1e}; all positive: {bool(np.all(minors > 0))}", rel < 1e-8 and bool(np.all(minors > 0)),
-            "jax.hessian of U in the minimal coordinates (Eqs. 41-44) at the closed-form equilibrium"),
-        row("Every unloaded equilibrium in the workspace is a stable minimum", "Sec. 4.8",
+            "(see tensejax.closed.N)",
+        ),
+        row(
+            "det H_1..H_6 in closed form",
+            "Eqs. 48-53",
+            "positive at rho = 2",
+            f"max relative error vs numeric leading minors {rel:.1e}; all positive: {bool(np.all(minors > 0))}",
+            rel < 1e-8 and bool(np.all(minors > 0)),
+            "jax.hessian of U in the minimal coordinates (Eqs. 41-44) at the closed-form equilibrium",
+        ),
+        row(
+            "Every unloaded equilibrium in the workspace is a stable minimum",
+            "Sec. 4.8",
             "proved graphically (N_i surfaces do not enter the workspace)",
             f"min reduced-Hessian eigenvalue {smap['minimum']:.2e} K over "
-            f"{int(np.isfinite(smap['min_eig']).sum())} grid points with S1 > 0", smap["minimum"] > 0,
+            f"{int(np.isfinite(smap['min_eig']).sum())} grid points with S1 > 0",
+            smap["minimum"] > 0,
             "general-case test: Z^T Hess(eta) Z positive definite, on a 12^3 grid of [1.5, 3]^3; it tends to 0 "
-            "only on S1 = 0 (figure stability_map)"),
+            "only on S1 = 0 (figure stability_map)",
+        ),
     ]
+    return rows, _save(plot.stability_map(smap), ctx, "stability_map")
+
+
+# --- Sec. 3.4: stiffness ------------------------------------------------------------------------
+
+
+def section_stiffness(ctx: Context) -> tuple[list[dict], list[str]]:
+    """Fig. 6 maps at z = 2 (exact, 81 x 81) and, on a 31 x 31 grid, exact against the paper's FD method."""
+    from . import stiffness as sf
+
+    fine = sf.stiffness_map(z=2.0, n=81, params=ctx.params)
+    coarse = sf.stiffness_map(z=2.0, n=31, params=ctx.params)
+    fd = sf.stiffness_map(z=2.0, n=31, params=ctx.params, method="fd")
+    return rows_stiffness(ctx, fine, coarse, fd), figures_stiffness(ctx, fine, coarse, fd)
+
+
+def rows_stiffness(ctx: Context, fine, coarse, fd) -> list[dict]:
+    """Fig. 6 maxima, infinite z-stiffness where A1C1 is vertical, e_max nearly parallel to A1C1 (Fig. 7)."""
+    from . import stiffness as sf
+
+    summ = sf.map_summary(fine)
+    kx, ky, kz = (summ[f"K_C1{a}"] for a in "xyz")
+    vert = np.asarray(sf.vertical_actuator_xy(1, ctx.params.L))
+    err = np.nanmax(np.abs(fd.stiffness / coarse.stiffness - 1.0), axis=(0, 1))
+    at_222 = sf.sphere_stiffness(jnp.full(3, 2.0), 1, 24, ctx.params)
+    x_002 = closed.inverse(jnp.array([0.0, 0.0, 2.0]), ctx.params.L)
+    at_002 = sf.sphere_stiffness(x_002, 1, 24, ctx.params)
+    a222, a002 = float(at_222.principal.actuator_angle), float(at_002.principal.actuator_angle)
+    return [
+        row(
+            "Each stiffness map at z = 2 has a distinct maximum",
+            "Sec. 3.4, Fig. 6",
+            "distinct maxima (figure)",
+            f"K_C1x max {kx['max']:.3f} at {np.round(kx['at_max'], 3).tolist()}; K_C1y max {ky['max']:.3f} at "
+            f"{np.round(ky['at_max'], 3).tolist()}; K_C1z max {kz['max']:.3g} at {np.round(kz['at_max'], 3).tolist()}",
+            True,
+            f"exact linearisation on an 81 x 81 grid, {summ['points_inside']} points inside the slice "
+            "(rho in [1.5, 3]); the paper gives the maps only as images, so locations are ours",
+        ),
+        row(
+            "K_C1z is infinite where A1C1 is parallel to Z",
+            "Sec. 3.4",
+            "infinite",
+            f"A1C1 vertical at (x, y) = {np.round(vert, 4).tolist()}; the grid maximum of K_C1z lies next to it",
+            bool(np.linalg.norm(np.asarray(kz["at_max"]) - vert) < 2 * (fine.x[1] - fine.x[0])),
+            "the z-compliance of C1 vanishes there exactly (tests: it grows as the square of the distance)",
+        ),
+        row(
+            "The paper's finite differences (df = K/1000) are accurate",
+            "Eq. 18",
+            "delta f = K/1000",
+            f"max relative error vs exact: x {err[0]:.1e}, y {err[1]:.1e}, z {err[2]:.1e}",
+            bool(np.all(err < 1e-3)),
+            "31 x 31 grid at z = 2; FD needs 18 extra solves per point, exact one factorisation (figure stiffness_error)",
+        ),
+        row(
+            "e_max is nearly parallel to A1C1",
+            "Sec. 3.4, Fig. 7",
+            "very close to parallel",
+            f"{a222:.2f} deg at psi = [2, 2, 2]; {a002:.2f} deg at x = [0, 0, 2]",
+            max(a222, a002) < 10,
+            "principal directions are the eigenvectors of the exact 3 x 3 compliance block of C1",
+        ),
+        row(
+            "Configuration of Fig. 7",
+            "Fig. 7 caption vs text",
+            "caption: x = [0, 0, 2]; text: psi = [2, 2, 2]",
+            f"psi = [2, 2, 2] gives x = {np.round(np.asarray(closed.direct(jnp.full(3, 2.0), ctx.params.L)), 4).tolist()};"
+            f" x = [0, 0, 2] needs psi = {np.round(np.asarray(x_002), 4).tolist()}",
+            False,
+            "an inconsistency inside the paper: the two are different configurations; both are computed (figures "
+            "fig7_psi222 and fig7_x002)",
+        ),
+    ]
+
+
+def figures_stiffness(ctx: Context, fine, coarse, fd) -> list[str]:
+    """Fig. 6, Fig. 7 at both configurations the paper names, and the FD error map."""
+    from . import plot
+    from . import stiffness as sf
+
+    names = _save(plot.fig6_stiffness_maps(fine), ctx, "fig6")
+    names += _save(plot.stiffness_error_map(coarse, fd), ctx, "stiffness_error")
+    for name, rho in (
+        ("fig7_psi222", jnp.full(3, 2.0)),
+        ("fig7_x002", closed.inverse(jnp.array([0.0, 0.0, 2.0]), ctx.params.L)),
+    ):
+        names += _save(plot.fig7_stiffness_sphere(sf.sphere_stiffness(rho, 1, 32, ctx.params)), ctx, name)
+    return names
 
 
 def _range(ctx: Context):
@@ -177,25 +327,12 @@ def _save(fig, ctx: Context, name: str) -> list[str]:
     return [f"{name}.png", f"{name}.pdf"]
 
 
-def figures_workspace(ctx: Context) -> list[str]:
-    """Figs. 8 and 9, the stability map, and the loaded workspace beside the unloaded one."""
-    from . import plot
-    from . import stability as st
-    from . import workspace as ws
-
-    r = _range(ctx)
-    v = ws.volume(r, dz=0.01)
-    heights = np.linspace(v["z_range"][0], v["z_range"][1], 7)[1:-1]
-    names = _save(plot.fig8_actuator_workspace(r.L), ctx, "fig8")
-    names += _save(plot.fig9_cartesian_slices([(z, *ws.slice_grid(z, r)) for z in heights], r, v["volume"]), ctx, "fig9")
-    names += _save(plot.stability_map(st.stability_map(r, n=12)), ctx, "stability_map")
-    loaded = ws.loaded_workspace(r, ctx.params._replace(m=0.02 / ctx.params.g), spacing=0.3)
-    names += _save(plot.loaded_vs_unloaded(loaded, title="gravity m g = 0.02 K"), ctx, "loaded_workspace")
-    return names
-
-
-ROWS: list[Callable[[Context], list[dict]]] = [rows_closed_forms, rows_workspace, rows_stability]
-FIGURES: list[Callable[[Context], list[str]]] = [figures_workspace]
+SECTIONS: list[Callable[[Context], tuple[list[dict], list[str]]]] = [
+    section_closed_forms,
+    section_stiffness,
+    section_workspace,
+    section_stability,
+]
 
 
 def reproduce(out: str, progress=None) -> dict:
@@ -204,11 +341,12 @@ def reproduce(out: str, progress=None) -> dict:
     import platform
 
     os.makedirs(out, exist_ok=True)
-    steps = ROWS + FIGURES
     ctx = context(out)
     rows, figures = [], []
-    for step in steps:
-        (rows if step in ROWS else figures).extend(step(ctx))
+    for section in SECTIONS:
+        r, f = section(ctx)
+        rows += r
+        figures += f
         if progress is not None:
             progress.update(1)
     meta = {
@@ -252,4 +390,3 @@ def _json_default(v):
     if isinstance(v, float) and not math.isfinite(v):
         return None
     raise TypeError(type(v))
-

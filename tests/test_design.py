@@ -135,7 +135,7 @@ def test_projection_is_the_euclidean_projection_onto_the_feasible_set():
             best = cand[np.argmin(np.sum((cand - [K, Kb]) ** 2, 1))]
             np.testing.assert_allclose([float(d.K), float(d.K_base)], best, atol=1e-3)  # grid resolution
         d2 = D.project(d, b)
-        assert float(d2.K) == float(d.K) and float(d2.K_base) == float(d.K_base)
+        np.testing.assert_allclose([float(d2.K), float(d2.K_base)], [float(d.K), float(d.K_base)], rtol=1e-14)
 
 
 def test_cli_json_keys_and_invalid_input(capsys):

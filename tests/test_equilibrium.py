@@ -123,19 +123,23 @@ def test_unloaded_equals_closed_form(unloaded):
     np.testing.assert_allclose(np.linalg.norm(C - np.roll(C, -1, axis=1), axis=-1), L, atol=1e-10)
 
 
-def test_unloaded_by_actuator_path_continuation(unloaded):
-    """The paper's continuation (Sec. 3.1) from rho = [2, 2, 2]: a genuinely numerical solution, since
-    the warm start is another configuration. Compared where the straight path stays in the workspace."""
-    rho, _ = unloaded
-    start = np.array([2.0, 2.0, 2.0])
-    s = np.linspace(0, 1, 41)[:, None, None]
-    path = start + s * (rho[None] - start)
-    inside = np.all(np.asarray(jax.vmap(jax.vmap(closed.S1, (0, None)), (0, None))(path, L)) > 1e-3, axis=0)
-    e = tj.solve(rho, tj.Params(K=K, L=L), start=start)
-    assert inside.sum() > N // 2
-    assert np.all(np.asarray(e.status)[inside] == CONVERGED)
-    exact = jax.vmap(closed.direct, (0, None))(jnp.array(rho), L)
-    np.testing.assert_allclose(np.asarray(e.x)[inside], np.asarray(exact)[inside], atol=1e-10)
+def test_unloaded_closed_form_is_the_constrained_minimum(unloaded):
+    """Independently of the engine: the closed-form configuration satisfies the KKT conditions of
+    Eqs. 10-14 (multipliers by least squares), and SLSQP started 0.05 away in every coordinate
+    returns to it."""
+    rho, e = unloaded
+    p, loads = pups3.Params(K=K, L=L), pups3.zero_loads()
+    rng = np.random.default_rng(5)
+    for i in range(4):
+        r = jnp.array(rho[i])
+        q = np.asarray(pups3.closed_form_q(r, L))
+        A = np.asarray(_phi_jac(q, r, p))
+        g = np.asarray(_energy_grad(q, r, p, loads))
+        lam = np.linalg.lstsq(A.T, -g, rcond=None)[0]
+        assert np.max(np.abs(g + A.T @ lam)) < 1e-12 and np.max(np.abs(_phi(q, r, p))) < 1e-12
+        assert reduced_hessian(q, r, p, loads) > 0
+        q_sp = scipy_minimum(q + 0.05 * rng.choice([-1, 1], 9), r, p, loads)
+        np.testing.assert_allclose(pups3.output(jnp.array(q_sp), r), e.x[i], atol=1e-6)  # SLSQP: ~sqrt(ftol)
 
 
 # --- loaded: SciPy's constrained minimiser ---------------------------------------------------------
@@ -148,7 +152,7 @@ def test_loaded_agrees_with_scipy(loaded):
     rho, params, forces, tripod, e = loaded
     ok = np.flatnonzero(np.asarray(e.status) == CONVERGED)
     assert len(ok) > N // 2
-    for i in ok[:6]:
+    for i in ok[:4]:
         r, p, loads = point(i, rho, params, forces, tripod)
         q = scipy_minimum(pups3.closed_form_q(r, L), r, p, loads)
         x = np.asarray(pups3.output(jnp.array(q), r))

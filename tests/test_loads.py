@@ -78,15 +78,18 @@ def test_poles_do_not_depend_on_v1(result):
     np.testing.assert_allclose(poles, np.broadcast_to(poles[:1], poles.shape), atol=RES)
 
 
+@jax.jit
+@jax.vmap
+def _kkt_matrix(z, tripod):
+    """dF/dz (Eq. 14) by jax.jacfwd at one point z = (q, lambda) under the tripod force."""
+    theta = (RHO, Params(), Loads(jnp.zeros((3, 3)), tripod))
+    return jax.jacfwd(lambda w: kkt_residual(MODEL, False, w, theta))(z)
+
+
 def _sigma_min(e, magnitude):
-    """Smallest singular value of the KKT matrix dF/dz (Eq. 14) at each solved point, by jax.jacfwd."""
+    """Smallest singular value of the KKT matrix at each solved point of the grid."""
     d = direction(*np.meshgrid(V1, V2, indexing="ij")).reshape(-1, 3)
-    z = jnp.concatenate([e.q, e.lam], axis=-1)
-
-    def jac(z, f):
-        return jax.jacfwd(lambda w: kkt_residual(MODEL, False, w, (RHO, Params(), Loads(jnp.zeros((3, 3)), f))))(z)
-
-    J = jax.jit(jax.vmap(jac))(z, magnitude.reshape(-1, 1) * d)
+    J = _kkt_matrix(jnp.concatenate([e.q, e.lam], axis=-1), magnitude.reshape(-1, 1) * d)
     return np.linalg.svd(np.asarray(J), compute_uv=False)[:, -1].reshape(magnitude.shape)
 
 

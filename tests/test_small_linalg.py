@@ -1,0 +1,36 @@
+"""The unrolled linear algebra of the solver loop against NumPy's LAPACK."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from tensejax.equilibrium import lu_solve, positive_definite, reduced_hessian
+
+RNG = np.random.default_rng(7)
+
+
+def test_lu_solve_matches_lapack_including_pivoting():
+    for n in (12, 15):  # direct and inverse KKT sizes
+        M = RNG.normal(size=(50, n, n))
+        M[:, 0, 0] = 0.0  # a zero leading entry forces a row exchange
+        B = RNG.normal(size=(50, n, 2))
+        X = jax.vmap(lu_solve)(jnp.asarray(M), jnp.asarray(B))
+        # both are backward stable; condition numbers of these draws stay below ~1e4
+        np.testing.assert_allclose(X, np.linalg.solve(M, B), rtol=0, atol=1e-10)
+
+
+def test_reduced_hessian_has_the_eigenvalues_of_any_orthonormal_null_space_basis():
+    H = RNG.normal(size=(9, 9))
+    H = H + H.T
+    A = RNG.normal(size=(3, 9))
+    Z = np.linalg.qr(A.T, mode="complete")[0][:, 3:]  # another orthonormal basis of null(A)
+    S = np.asarray(reduced_hessian(jnp.asarray(H), jnp.asarray(A)))
+    np.testing.assert_allclose(S, S.T, atol=1e-12)  # orthogonal congruence keeps symmetry
+    np.testing.assert_allclose(np.linalg.eigvalsh(S), np.linalg.eigvalsh(Z.T @ H @ Z), atol=1e-12)
+
+
+def test_positive_definite_agrees_with_the_smallest_eigenvalue():
+    for _ in range(200):
+        G = RNG.normal(size=(6, 6))
+        S = G @ G.T + RNG.uniform(-3.0, 1.0) * np.eye(6)
+        assert bool(positive_definite(jnp.asarray(S))) == (np.linalg.eigvalsh(S)[0] > 0)
