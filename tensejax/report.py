@@ -142,6 +142,62 @@ def section_closed_forms(ctx: Context) -> tuple[list[dict], list[str]]:
     ], []
 
 
+# --- Sec. 3.3: allowable external forces -----------------------------------------------------------
+
+
+def section_forces(ctx: Context) -> tuple[list[dict], list[str]]:
+    """Fig. 5 under both criteria: the symmetry claim, the larger resistance to extension, and the
+    ~3.3 K that the paper says can be sustained straight down at psi = [2, 2, 2]."""
+    from . import loads, plot
+
+    rho = (2.0, 2.0, 2.0)
+    exact = loads.allowable_forces(rho, ctx.params, n_v1=36, n_v2=18, criterion="exact")
+    paper = loads.allowable_forces(rho, ctx.params, n_v1=36, n_v2=18, criterion="paper")
+    down = {c: loads.single_direction(rho, ctx.params, 0.0, -np.pi / 2, criterion=c) for c in ("exact", "paper")}
+    n1 = len(exact.v1)
+    rot = float(np.max(np.abs(np.roll(exact.max_force, n1 // 3, axis=0) - exact.max_force)))
+    partner = [int(np.argmin(np.abs(np.angle(np.exp(1j * (np.pi - a - exact.v1)))))) for a in exact.v1]
+    mirror = float(np.max(np.abs(exact.max_force - exact.max_force[partner])))
+    up, low = exact.max_force[:, -1].mean(), exact.max_force[:, 0].mean()
+    rows = [
+        row(
+            "Larger resistance to loads that extend the mechanism",
+            "Sec. 3.3, Fig. 5",
+            "largest toward +Z",
+            f"mean max ||f_T||/K at v2 = {exact.v2[-1]:.2f}: {up:.3f}; at v2 = {exact.v2[0]:.2f}: {low:.3f}",
+            bool(up > low),
+            f"36 x 18 grid of directions, exact criterion, bracketed to {exact.resolution:g} K",
+        ),
+        row(
+            "Symmetry of the allowable set about the prismatic-joint directions",
+            "Sec. 3.3, Fig. 5",
+            "symmetric about v1 = -5pi/6, -pi/6, pi/2",
+            f"120 deg rotation: max difference {rot:.1e} K; mirror about v1 = pi/2: max difference {mirror:.3f} K",
+            False,
+            "the set repeats exactly under the 120 deg rotation that maps the mechanism onto itself, but it is "
+            "not mirror symmetric: the transversal springs join A_{i+1} to C_i, so the mechanism is chiral and a "
+            "reflection gives a different mechanism. Shown by `tensejax forces --json` on a grid whose v1 contains "
+            "mirror pairs.",
+        ),
+        row(
+            "Straight down: about 3.3 K can be sustained, but the configuration is unstable",
+            "Sec. 3.3",
+            "approximately 3.3 K (unstable)",
+            f"paper criterion {down['paper'][0]:.4f} K ({down['paper'][1]}); exact criterion {down['exact'][0]:.4f} K "
+            f"({down['exact'][1]})",
+            abs(down["paper"][0] - 3.3) < 0.1,
+            "with the paper's criterion (Newton converges) the symmetric branch is followed to its fold at ~3.27 K, "
+            "matching the paper; but two reduced-Hessian eigenvalues cross zero near 0.48 K (a symmetric "
+            "bifurcation that Newton walks past): the exact criterion stops there. A slightly tilted force "
+            "collapses the mechanism below 0.48 K, which is the paper's 'slight deviation' remark made precise. "
+            "`tensejax forces --direction 0 -1.5707963 --criterion paper|exact`",
+        ),
+    ]
+    names = _save(plot.fig5_allowable_forces(exact), ctx, "fig5")
+    names += _save(plot.allowable_forces_criteria(exact, paper), ctx, "forces_criteria")
+    return rows, names
+
+
 # --- Sec. 4.5-4.6 and 4.8: workspace and stability -----------------------------------------------
 
 
@@ -329,6 +385,7 @@ def _save(fig, ctx: Context, name: str) -> list[str]:
 
 SECTIONS: list[Callable[[Context], tuple[list[dict], list[str]]]] = [
     section_closed_forms,
+    section_forces,
     section_stiffness,
     section_workspace,
     section_stability,
