@@ -361,9 +361,9 @@ def _equilibrium(model: Model, inverse: bool, z0, ok, theta, opts: Options) -> E
     stop = jax.lax.stop_gradient
     z, t, status, it = continuation(model, inverse, z0, stop(theta0), stop(theta), opts)
     fun = partial(kkt_residual, model, inverse)
-    z = implicit(fun, stop(z), theta)
-    # the last equilibrium reached lies at load factor t: describe it there
+    # the last equilibrium reached lies at load factor t (1 when converged): describe and differentiate it there
     theta_t = _lerp(theta0, theta, stop(t))
+    z = implicit(fun, stop(z), theta_t)
     q, lam, u = _split(model, z, theta_t, inverse)
     _, params_t, loads_t = theta_t
     F, J, _ = linearise(fun, z, theta0, theta, stop(t))

@@ -153,7 +153,10 @@ def section_forces(ctx: Context) -> tuple[list[dict], list[str]]:
     rho = (2.0, 2.0, 2.0)
     exact = loads.allowable_forces(rho, ctx.params, n_v1=36, n_v2=18, criterion="exact")
     paper = loads.allowable_forces(rho, ctx.params, n_v1=36, n_v2=18, criterion="paper")
-    down = {c: loads.single_direction(rho, ctx.params, 0.0, -np.pi / 2, criterion=c) for c in ("exact", "paper")}
+    down = {}
+    for c in ("exact", "paper"):
+        d = loads.allowable_forces(rho, ctx.params, v1=[0.0], v2=[-np.pi / 2], criterion=c)
+        down[c] = (float(d.max_force[0, 0]), str(d.reason[0, 0]))
     n1 = len(exact.v1)
     rot = float(np.max(np.abs(np.roll(exact.max_force, n1 // 3, axis=0) - exact.max_force)))
     partner = [int(np.argmin(np.abs(np.angle(np.exp(1j * (np.pi - a - exact.v1)))))) for a in exact.v1]

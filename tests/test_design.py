@@ -7,17 +7,12 @@ solver and its pullback; the notebook reuses them through a persistent compilati
 """
 
 import json
-import os
-import tempfile
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import jaxopt
-import nbformat
 import numpy as np
 import pytest
-from nbclient import NotebookClient
 
 import tensejax
 from tensejax import cli
@@ -25,11 +20,6 @@ from tensejax import design as D
 from tensejax.equilibrium import kkt_residual, reduced_hessian_min_eig
 from tensejax.mechanisms.pups3 import MODEL
 
-CACHE = os.path.join(tempfile.gettempdir(), "tensejax-xla-cache")  # compiled solvers, shared with the notebook
-jax.config.update("jax_compilation_cache_dir", CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-
-NOTEBOOK = Path(__file__).parents[1] / "notebooks" / "05_design.ipynb"
 REACHABLE = D.Design(K=0.8, K_base=0.7, L=0.85)  # a design inside the bounds whose stiffness is the target
 
 
@@ -149,15 +139,3 @@ def test_cli_json_keys_and_invalid_input(capsys):
     assert cli.run(["design", "--steps", "0"]) == 2
     assert cli.run(["design", "--objective", "nothing"]) == 2
     assert cli.run(["design", "--objective", "target", "--target", "1", "-1", "1"]) == 2
-
-
-def test_notebook_executes(monkeypatch):
-    nb = nbformat.read(NOTEBOOK, as_version=4)
-    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", CACHE)  # the kernel inherits it: compiled solvers reused
-    monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "1")
-    client = NotebookClient(
-        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOK.parent)}}
-    )
-    client.execute()
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.output_type == "error"]
-    assert not errors

@@ -1,4 +1,5 @@
-"""Every research notebook executes top to bottom without error (nbclient, a fresh kernel each)."""
+"""Every research notebook executes top to bottom without error (nbclient, a fresh kernel each; the kernel
+inherits the session's compilation cache from conftest.py through the environment)."""
 
 import pathlib
 
