@@ -1,9 +1,9 @@
 """The paper-versus-tensejax report: one row per claim of the paper, each computed by the run that
 writes it, and the figures of ``tensejax reproduce``.
 
-Each section returns its rows and the names of the figures it wrote. A row is a dict: ``claim``, ``where`` (section / equation / figure), ``paper`` (the paper's value),
-``tensejax`` (ours), ``verdict`` (``agreed`` or ``differs``) and ``note`` (how it was computed, why it
-differs).
+Each section returns its rows and the names of the figures it wrote. A row is a dict: ``claim``,
+``where`` (section / equation / figure), ``paper`` (the paper's value), ``tensejax`` (ours),
+``verdict`` (``agreed`` or ``differs``) and ``note`` (how it was computed, why it differs).
 """
 
 from __future__ import annotations
@@ -333,7 +333,8 @@ def rows_stiffness(ctx: Context, fine, coarse, fd) -> list[dict]:
             "delta f = K/1000",
             f"max relative error vs exact: x {err[0]:.1e}, y {err[1]:.1e}, z {err[2]:.1e}",
             bool(np.all(err < 1e-3)),
-            "31 x 31 grid at z = 2; FD needs 18 extra solves per point, exact one factorisation (figure stiffness_error)",
+            "31 x 31 grid at z = 2; FD needs 18 extra solves per point, exact one factorisation "
+            "(figure stiffness_error)",
         ),
         row(
             "e_max is nearly parallel to A1C1",
@@ -347,8 +348,8 @@ def rows_stiffness(ctx: Context, fine, coarse, fd) -> list[dict]:
             "Configuration of Fig. 7",
             "Fig. 7 caption vs text",
             "caption: x = [0, 0, 2]; text: psi = [2, 2, 2]",
-            f"psi = [2, 2, 2] gives x = {np.round(np.asarray(closed.direct(jnp.full(3, 2.0), ctx.params.L)), 4).tolist()};"
-            f" x = [0, 0, 2] needs psi = {np.round(np.asarray(x_002), 4).tolist()}",
+            f"psi = [2, 2, 2] gives x = {np.round(np.asarray(closed.direct(jnp.full(3, 2.0), ctx.params.L)), 4).tolist()}"  # noqa: E501
+            f"; x = [0, 0, 2] needs psi = {np.round(np.asarray(x_002), 4).tolist()}",
             False,
             "an inconsistency inside the paper: the two are different configurations; both are computed (figures "
             "fig7_psi222 and fig7_x002)",
