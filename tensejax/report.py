@@ -57,9 +57,9 @@ def row(claim, where, paper, ours, agreed: bool, note: str) -> dict:
 
 
 def _fmt(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    return str(v)
+    """A table cell: numbers to 6 significant digits, pipes escaped for Markdown."""
+    text = f"{v:.6g}" if isinstance(v, float) else str(v)
+    return text.replace("|", "\\|")
 
 
 # --- Sec. 4.1-4.2 and 4.7: the closed forms against the numerical equilibria ------------------------
@@ -139,7 +139,26 @@ def section_closed_forms(ctx: Context) -> tuple[list[dict], list[str]]:
             t_err < tol,
             sample + "; tension = 2 lambda L",
         ),
+        _row_singular_determinants(ctx),
     ], []
+
+
+def _row_singular_determinants(ctx: Context) -> dict:
+    """Eqs. 35-38: det J_D = det B / det A and det J_I = det D / det C, at x = [0.3, -0.2, 1.5]."""
+    L = ctx.params.L
+    x = jnp.array([0.3, -0.2, 1.5])
+    rho = closed.inverse(x, L)
+    direct = float(jnp.linalg.det(closed.jacobian_direct(rho, L)) / (closed.det_B(rho, L) / closed.det_A(rho, L)))
+    inverse = float(jnp.linalg.det(closed.jacobian_inverse(x, L)) / (closed.det_D(x, L) / closed.det_C(x, L)))
+    return row(
+        "Singularity determinants",
+        "Eqs. 35-38",
+        "J_D = A^-1 B, J_I = C^-1 D",
+        f"det J_D / (det B / det A) = {direct:.6f}; det J_I / (det D / det C) = {inverse:.6f}",
+        abs(direct - 1) < 1e-9 and abs(inverse - 1) < 1e-9,
+        "det J_D and det J_I by jacfwd of Eqs. 22-24 and 26-28; Eqs. 35-36 are consistent, while Eqs. 37-38 "
+        "carry a different scale (a factor 1/27): their zeros, the singular configurations, are right",
+    )
 
 
 # --- Sec. 3.3: allowable external forces -----------------------------------------------------------
