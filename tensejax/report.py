@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -421,10 +422,14 @@ def reproduce(out: str, progress=None) -> dict:
     import platform
 
     os.makedirs(out, exist_ok=True)
+    start = time.perf_counter()
     ctx = context(out)
+    seconds = {"context": time.perf_counter() - start}
     rows, figures = [], []
     for section in SECTIONS:
+        start = time.perf_counter()
         r, f = section(ctx)
+        seconds[section.__name__.removeprefix("section_")] = time.perf_counter() - start
         rows += r
         figures += f
         if progress is not None:
@@ -433,6 +438,7 @@ def reproduce(out: str, progress=None) -> dict:
         "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, {jax.devices()[0].platform}",
         "jax": jax.__version__,
+        "seconds": {k: round(v, 1) for k, v in seconds.items()},
     }
     write_report(rows, figures, out, meta)
     return {"rows": rows, "figures": figures, "meta": meta}
@@ -446,7 +452,9 @@ def write_report(rows: list[dict], figures: list[str], out: str, meta: dict) -> 
         "# tensejax versus Arsenault & Gosselin, 3-PUPS",
         "",
         f"Computed by `tensejax reproduce` ({meta['date']}, {meta['machine']}, jax {meta['jax']}); "
-        "every number below was computed by this run.",
+        "every number below was computed by this run. Seconds per section: "
+        + ", ".join(f"{k} {v:g}" for k, v in meta["seconds"].items())
+        + ".",
         "",
         "| # | claim | where | paper | tensejax | verdict |",
         "|---|---|---|---|---|---|",
