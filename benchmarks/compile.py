@@ -19,6 +19,8 @@ import sys
 import tempfile
 import time
 
+from report import emit  # benchmarks/report.py, beside this script
+
 FIRST_CALL = """
 import json, time
 t0 = time.perf_counter()
@@ -74,11 +76,7 @@ def main() -> None:
         "cli_end_to_end": e2e,
         "targets": {"first_call_s": 5.0, "cli_s": 3.0},
     }
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    emit(result, args.out)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,6 @@ the two gradients and the machine.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -18,6 +17,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from report import emit  # benchmarks/report.py, beside this script
 
 from tensejax import design as D
 
@@ -88,11 +88,7 @@ def main(argv=None) -> dict:
             "device": str(jax.devices()[0]),
         },
     }
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    emit(result, args.out)
     return result
 
 

@@ -12,7 +12,6 @@ loaded problem from the warm start. SciPy runs on a subset; its per-point time i
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -21,6 +20,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
+from report import emit  # benchmarks/report.py, beside this script
 
 import tensejax as tj
 from tensejax import closed
@@ -156,11 +156,7 @@ def main() -> None:
         "backend": jax.default_backend(),
         "device": str(jax.devices()[0]),
     }
-    text = json.dumps(res, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    emit(res, args.out)
 
 
 if __name__ == "__main__":

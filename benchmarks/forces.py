@@ -16,7 +16,6 @@ tensejax's paper-criterion limits on the same directions.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -25,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.optimize
+from report import emit  # benchmarks/report.py, beside this script
 
 import tensejax
 from tensejax.equilibrium import actuator_force, kkt_residual
@@ -123,11 +123,7 @@ def main() -> None:
         "paper_criterion": per_direction * n / out["paper"]["seconds"],
         "exact_criterion": per_direction * n / out["exact"]["seconds"],
     }
-    text = json.dumps(out, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as fh:
-            fh.write(text + "\n")
+    emit(out, args.out)
 
 
 if __name__ == "__main__":

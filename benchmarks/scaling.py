@@ -16,6 +16,8 @@ import platform
 import subprocess
 import sys
 
+from report import emit  # benchmarks/report.py, beside this script
+
 CHILD = """
 import json, resource, sys, time
 import jax, numpy as np, tensejax
@@ -61,11 +63,7 @@ def main() -> None:
         "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "python": platform.python_version()},
         "rows": rows,
     }
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    emit(result, args.out)
 
 
 if __name__ == "__main__":

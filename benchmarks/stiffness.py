@@ -12,7 +12,6 @@ finite-difference error against the exact values inside the workspace.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -20,6 +19,7 @@ import time
 
 import jax
 import numpy as np
+from report import emit  # benchmarks/report.py, beside this script
 
 from tensejax import Params, inverse, stiffness
 
@@ -84,11 +84,7 @@ def main() -> None:
             "devices": [str(d) for d in jax.devices()],
         },
     }
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    emit(result, args.out)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,6 @@ equilibrium. Prints JSON; times are warm (after a compile run), best of the repe
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -21,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.optimize
+from report import emit  # benchmarks/report.py, beside this script
 
 import tensejax
 from tensejax import Params, Status
@@ -129,11 +129,7 @@ def main():
         },
         "speedup_per_point_vs_scipy": (t_peer / len(pts)) / (t_loaded / lw["solved"]),
     }
-    text = json.dumps(res, indent=2)
-    print(text)
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    emit(res, args.out)
 
 
 if __name__ == "__main__":
