@@ -405,3 +405,15 @@ def test_params_validation(params, word):
         tj.solve(np.array([2.0, 2.0, 2.0]), params)
     with pytest.raises(ValueError, match=rf"parameter {word} must be"):
         tj.inverse(np.array([0.0, 0.0, 2.0]), params)
+
+
+def test_actuator_path_continuation_reaches_the_closed_form():
+    """The paper's Sec. 3.1 procedure (solve(..., start=psi_0)) does not start from the closed form at the
+    target, yet lands on it: the unloaded equilibrium is unique on the branch of psi_0 = [2, 2, 2]."""
+    rng = np.random.default_rng(7)
+    rho = rng.uniform(1.6, 2.8, (64, 3))
+    rho = rho[np.asarray(jax.vmap(closed.S1, (0, None))(rho, tj.Params().L)) > 0.5]
+    e = tj.solve(rho, tj.Params(), start=[2.0, 2.0, 2.0])
+    assert np.all(np.asarray(e.status) == tj.Status.CONVERGED)
+    x_closed = jax.vmap(closed.direct, (0, None))(jnp.asarray(rho), tj.Params().L)
+    np.testing.assert_allclose(e.x, x_closed, atol=1e-10)  # Newton-polished to round-off, as the direct solve
