@@ -513,12 +513,16 @@ def _cmd_workspace(args) -> int:
         print_json(d)
     else:
         print(f"Cartesian workspace (z > 0), L = {rng.L:.6g}, rho in [{rng.rho_min:g}, {rng.rho_max:g}]:")
-        print(f"  volume {d['volume']:.4f} (slices, dz = {args.dz:g}); check {mc['volume']:.4f} +- {mc['stderr']:.4f} "
-              f"(Monte Carlo); both sides of z = 0: {2 * d['volume']:.4f}")
+        print(
+            f"  volume {d['volume']:.4f} (slices, dz = {args.dz:g}); check {mc['volume']:.4f} +- {mc['stderr']:.4f} "
+            f"(Monte Carlo); both sides of z = 0: {2 * d['volume']:.4f}"
+        )
         print(f"  z range {d['z_range'][0]:.3f} .. {d['z_range'][1]:.3f}, {len(d['slices'])} slices")
         if loaded:
-            print(f"  loaded: volume {d['loaded']['volume']:.4f} (grid {args.spacing:g}; unloaded on the same grid "
-                  f"{d['loaded']['unloaded_volume_same_grid']:.4f}); statuses {d['loaded']['statuses']}")
+            print(
+                f"  loaded: volume {d['loaded']['volume']:.4f} (grid {args.spacing:g}; unloaded on the same grid "
+                f"{d['loaded']['unloaded_volume_same_grid']:.4f}); statuses {d['loaded']['statuses']}"
+            )
     return 0
 
 
@@ -545,8 +549,10 @@ def _actuator_workspace(args, rng) -> int:
     if args.json:
         print_json(d)
     else:
-        print(f"actuator workspace S1 > 0 in [{rng.rho_min:g}, {rng.rho_max:g}]^3: {100 * d['fraction_inside']:.2f} % "
-              f"of the cube ({args.n}^3 grid), volume {d['actuator_volume']:.4f}")
+        print(
+            f"actuator workspace S1 > 0 in [{rng.rho_min:g}, {rng.rho_max:g}]^3: {100 * d['fraction_inside']:.2f} % "
+            f"of the cube ({args.n}^3 grid), volume {d['actuator_volume']:.4f}"
+        )
     return 0
 
 
@@ -625,9 +631,7 @@ def _add_design(sub) -> None:
         "differences at the initial design and re-verifies the optimum with a fresh solve. Exit 0: verified; "
         "3: the optimum has failed points or violates a constraint; 2: invalid input.",
     )
-    p.add_argument(
-        "--objective", choices=["stiffness", "target", "load"], default="stiffness", help="design problem"
-    )
+    p.add_argument("--objective", choices=["stiffness", "target", "load"], default="stiffness", help="design problem")
     p.add_argument("--steps", type=int, default=20, help="optimiser steps (default 20)")
     p.add_argument("--grid", type=int, default=8, help="poses per side of the grid for 'stiffness' (default 8)")
     p.add_argument(
@@ -645,7 +649,13 @@ def _add_design(sub) -> None:
 
 
 COMMANDS = [
-    _add_solve, _add_inverse, _add_reproduce, _add_stiffness, _add_map, _add_forces, _add_workspace,
+    _add_solve,
+    _add_inverse,
+    _add_reproduce,
+    _add_stiffness,
+    _add_map,
+    _add_forces,
+    _add_workspace,
     _add_design,
 ]
 

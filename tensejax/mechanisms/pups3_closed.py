@@ -163,8 +163,10 @@ def N(rho: jax.Array, L: jax.Array) -> jax.Array:
     mid = (5 - 3 * SQRT3) * p1 + (2 - SQRT3) * p2 + (4 * SQRT3 - 7) * p3
     n6 = mid + (L + (4 * SQRT3 - 6) * r2) * L
     n7 = mid + (L - (4 * SQRT3 - 6) * r2) * L
-    n8 = L**4 + (SQRT3 - 2) * L**2 * (p1 + p2 + p3) - (4 * SQRT3 - 7) * (
-        p1**2 + p2**2 + p3**2 - p1 * p2 - p1 * p3 - p2 * p3
+    n8 = (
+        L**4
+        + (SQRT3 - 2) * L**2 * (p1 + p2 + p3)
+        - (4 * SQRT3 - 7) * (p1**2 + p2**2 + p3**2 - p1 * p2 - p1 * p3 - p2 * p3)
     )
     n9 = L**2 + (7 * SQRT3 - 12) * p1 + (2 * SQRT3 - 3) * p2
     tail = L**2 + (SQRT3 - 1) * p1 - p2 + (2 - SQRT3) * p3
