@@ -506,8 +506,7 @@ def _cmd_workspace(args) -> int:
         if loaded:
             fig = plot.loaded_vs_unloaded(lw)
         else:
-            heights = np.linspace(v["z_range"][0], v["z_range"][1], 7)[1:-1]
-            fig = plot.fig9_cartesian_slices([(z, *ws.slice_grid(z, rng)) for z in heights], rng, v["volume"])
+            fig = plot.fig9_cartesian_slices(ws.figure_slices(rng, v["z_range"]), rng, v["volume"])
         plot.save(fig, args.plot)
     if args.json:
         print_json(d)

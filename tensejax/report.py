@@ -249,10 +249,8 @@ def section_workspace(ctx: Context) -> tuple[list[dict], list[str]]:
             f"--json`.",
         )
     ]
-    heights = np.linspace(v["z_range"][0], v["z_range"][1], 7)[1:-1]
     names = _save(plot.fig8_actuator_workspace(r.L), ctx, "fig8")
-    slices = [(z, *ws.slice_grid(z, r)) for z in heights]
-    names += _save(plot.fig9_cartesian_slices(slices, r, v["volume"]), ctx, "fig9")
+    names += _save(plot.fig9_cartesian_slices(ws.figure_slices(r, v["z_range"]), r, v["volume"]), ctx, "fig9")
     loaded = ws.loaded_workspace(r, ctx.params._replace(m=0.02 / ctx.params.g), spacing=0.3)
     names += _save(plot.loaded_vs_unloaded(loaded, title="gravity m g = 0.02 K"), ctx, "loaded_workspace")
     return rows, names

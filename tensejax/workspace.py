@@ -144,6 +144,12 @@ def slice_grid(z: float, r: Range, n: int = 301) -> tuple[np.ndarray, np.ndarray
     return X, Y, np.asarray(margin(pts, r))
 
 
+def figure_slices(r: Range, z_range, count: int = 5) -> list:
+    """``count`` evenly spaced slices strictly inside ``z_range`` as (z, X, Y, margin), for Fig. 9."""
+    heights = np.linspace(z_range[0], z_range[1], count + 2)[1:-1]
+    return [(z, *slice_grid(z, r)) for z in heights]
+
+
 # --- loaded Cartesian workspace (beyond the paper) -------------------------------------------------
 
 
