@@ -59,6 +59,8 @@ class Options(NamedTuple):
     min_increment: smallest load-factor increment before continuation gives up (fold resolution).
     max_correction: largest corrector move in q away from the predictor before a step counts as a jump.
     max_trips: cap on the total number of Newton iterations and continuation decisions per point.
+    broyden_steps: quasi-Newton iterations allowed to the first attempt, the whole load in one
+        increment (:func:`one_increment`); a point it does not settle goes through adaptive continuation.
     criterion: ``"exact"`` stops continuation where the reduced Hessian loses definiteness;
         ``"paper"`` only where Newton fails or jumps (Sec. 3.3, condition 3).
     """
@@ -69,6 +71,7 @@ class Options(NamedTuple):
     min_increment: float = 1e-4
     max_correction: float = 0.3
     max_trips: int = 400
+    broyden_steps: int = 16
     criterion: str = "exact"
 
 
@@ -96,30 +99,38 @@ class Equilibrium(NamedTuple):
     load_factor: jax.Array
 
 
-# --- small dense linear algebra, unrolled ---------------------------------------------------------
-# Written with static slices and elementwise jnp ops over a static size, so that vmap turns them into
-# structure-of-arrays code along the batch axis: no LAPACK custom call (getrf, geqrf, syevd) runs
-# inside the continuation loop, where batched custom calls hop threads and where large vmapped chunks
-# were seen to hang the XLA CPU runtime.
+# --- small dense linear algebra -------------------------------------------------------------------
+# Written with masks, static or loop-index slices and elementwise jnp ops over a static size, so that
+# vmap turns them into structure-of-arrays code along the batch axis: no LAPACK custom call (getrf,
+# geqrf, syevd) runs inside the continuation loop, where batched custom calls hop threads and where
+# large vmapped chunks were seen to hang the XLA CPU runtime.
 
 
 def lu_solve(M, B):
-    """Solve M X = B (M n x n, B n x r) by Gaussian elimination with partial pivoting."""
+    """Solve M X = B (M n x n, B n x r) by Gaussian elimination with partial pivoting: one rolled loop
+    step per column, row swaps by masks (no gather), so the program stays small to compile."""
     n = M.shape[0]
     W = jnp.concatenate([M, B], axis=1)
     rows = jnp.arange(n)
-    for k in range(n - 1):
-        is_pivot = rows == k + jnp.argmax(jnp.abs(W[k:, k]))
-        pivot_row = jnp.sum(jnp.where(is_pivot[:, None], W, 0.0), axis=0)
-        W = jnp.where(is_pivot[:, None], W[k], W).at[k].set(pivot_row)
-        W = W.at[k + 1 :].add(-(W[k + 1 :, k] / W[k, k])[:, None] * W[k])
-    X = [None] * n
-    for i in reversed(range(n)):
-        acc = W[i, n:]
-        for j in range(i + 1, n):
-            acc = acc - W[i, j] * X[j]
-        X[i] = acc / W[i, i]
-    return jnp.stack(X)
+    at = jax.lax.dynamic_index_in_dim
+
+    def eliminate(k, W):
+        col = at(W, k, axis=1, keepdims=False)
+        is_p = rows == jnp.argmax(jnp.where(rows >= k, jnp.abs(col), -1.0))
+        is_k = rows == k
+        row_p = jnp.sum(jnp.where(is_p[:, None], W, 0.0), axis=0)
+        W = jnp.where(is_k[:, None], row_p, jnp.where(is_p[:, None], at(W, k, axis=0, keepdims=False), W))
+        col = jnp.where(is_k, jnp.sum(jnp.where(is_p, col, 0.0)), jnp.where(is_p, at(col, k, 0, keepdims=False), col))
+        return W - jnp.where(rows > k, col / row_p[k], 0.0)[:, None] * row_p[None, :]
+
+    W = jax.lax.fori_loop(0, n - 1, eliminate, W)
+
+    def substitute(j, X):
+        i = n - 1 - j
+        row = at(W, i, axis=0, keepdims=False)
+        return jax.lax.dynamic_update_index_in_dim(X, (row[n:] - row[:n] @ X) / at(row, i, 0, keepdims=False), i, 0)
+
+    return jax.lax.fori_loop(0, n, substitute, jnp.zeros_like(B))
 
 
 def reduced_hessian(H, A):
@@ -219,15 +230,27 @@ def _lerp(a, b, t):
     return jax.tree.map(lambda x, y: x + t * (y - x), a, b)
 
 
-def linearise(fun, z, theta0, theta1, t):
-    """F, dF/dz (the KKT matrix J) and dF/dt at load factor t, from one forward Jacobian."""
+def linearise(model: Model, inverse: bool, z, theta0, theta1, t, with_t: bool = True):
+    """F, dF/dz (the KKT matrix J) and dF/dt at load factor t, from one forward Jacobian.
+
+    Only q (and u for the inverse problem) and t are tangent directions: since eta is linear in
+    lambda and phi and the output do not depend on it, the lambda columns of J are [A^T; 0] with
+    A = d phi/dq, read off the q columns. ``with_t=False`` skips dF/dt (returned as None).
+    """
+    n, m = model.n_q, model.n_constraints
+    fun = partial(kkt_residual, model, inverse)
+    lam = z[n : n + m]
 
     def f(w):
-        F = fun(w[:-1], _lerp(theta0, theta1, w[-1]))
+        F = fun(jnp.concatenate([w[:n], lam, w[n : n + len(z) - n - m]]), _lerp(theta0, theta1, w[-1] if with_t else t))
         return F, F
 
-    Jt, F = jax.jacfwd(f, has_aux=True)(jnp.append(z, t))
-    return F, Jt[:, :-1], Jt[:, -1]
+    w = jnp.concatenate([z[:n], z[n + m :]] + ([jnp.atleast_1d(t)] if with_t else []))
+    Jw, F = jax.jacfwd(f, has_aux=True)(w)
+    A = Jw[n : n + m, :n]
+    lam_cols = jnp.zeros((len(z), m)).at[:n].set(A.T)
+    J = jnp.concatenate([Jw[:, :n], lam_cols, Jw[:, n : len(z) - m]], axis=1)
+    return F, J, (Jw[:, -1] if with_t else None)
 
 
 class _Trip(NamedTuple):
@@ -246,22 +269,68 @@ class _Trip(NamedTuple):
     started: jax.Array  # whether the reference point (t = 0) has been accepted
 
 
-def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options):
+class Reached(NamedTuple):
+    """What :func:`continuation` returns: the last accepted equilibrium z at load factor t, why
+    continuation stopped (``status``, CONVERGED when t = 1) and the Newton (and quasi-Newton)
+    iterations it took."""
+
+    z: jax.Array
+    t: jax.Array
+    status: jax.Array
+    iterations: jax.Array
+
+
+def first_increment(model: Model, inverse: bool, z0, theta0, theta1, opts: Options):
+    """The corrector of the first increment, the whole load at once (for most points the only one):
+    the tangent predictor from the reference z0, then Broyden iterations at t = 1 starting from the
+    inverse of the reference's KKT matrix (one factorisation, then residuals only). Returns whether
+    the reference is admissible, the iterate reached, the predictor, the tangent dz/dt at the
+    reference, and the iteration count; :func:`continuation` tests or corrects the iterate."""
+    fun = partial(kkt_residual, model, inverse)
+    F0, J0, dF0 = linearise(model, inverse, z0, theta0, theta1, 0.0)
+    ok = (jnp.max(jnp.abs(F0)) <= opts.tol) & (
+        _check(model, inverse, opts.criterion, z0, theta0, J0) == Status.CONVERGED
+    )
+    sol = lu_solve(J0, jnp.concatenate([jnp.eye(len(z0)), -dF0[:, None]], axis=1))
+    zdot = sol[:, -1]
+
+    def broyden(c):
+        z, F, H, k = c
+        dz = -H @ F
+        dz = dz * jnp.minimum(1.0, opts.max_step / jnp.max(jnp.abs(dz)))
+        z = z + dz
+        F_new = fun(z, theta1)
+        # Broyden's ("good") update of the inverse Jacobian: H y = dz afterwards
+        Hy = H @ (F_new - F)
+        d = dz @ Hy
+        H = H + jnp.where(d != 0.0, 1.0, 0.0) * jnp.outer(dz - Hy, dz @ H) / jnp.where(d != 0.0, d, 1.0)
+        return z, F_new, H, k + 1
+
+    def going(c):
+        r = jnp.max(jnp.abs(c[1]))
+        return (r > opts.tol) & (c[3] < opts.broyden_steps) & jnp.isfinite(r)
+
+    z_pred = z0 + zdot
+    z, _, _, k = jax.lax.while_loop(going, broyden, (z_pred, fun(z_pred, theta1), sol[:, :-1], 0))
+    return ok, z, z_pred, zdot, k
+
+
+def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options) -> Reached:
     """Follow the equilibrium from theta0 (where z0 is one) to theta1 along theta(t) = lerp, t in [0, 1].
 
-    A flat state machine, one Newton iteration or one decision per trip (so a batch costs the largest
-    total iteration count, not products of nested maxima): Newton corrects the iterate at t_try;
-    once converged, the point is accepted if it is near its tangent predictor (no jump) and
-    admissible (stable for the exact criterion, cables taut, actuators compressed), and the increment
-    doubles; otherwise, or after ``increment_steps`` iterations, the increment halves, down to
-    ``min_increment``. Returns ``(z, t, status, iterations)``: the last accepted equilibrium, its load
-    factor, and why it stopped when ``t < 1``.
+    The first increment is the whole load, corrected by :func:`first_increment`; from there a flat
+    state machine, one Newton iteration or one decision per trip (so a batch costs the largest total
+    iteration count, not products of nested maxima): Newton corrects the iterate at t_try; once
+    converged, the point is accepted if it is near its tangent predictor (no jump) and admissible
+    (stable for the exact criterion, cables taut, actuators compressed), and the increment doubles;
+    otherwise, or after ``increment_steps`` iterations, the increment halves, down to
+    ``min_increment``. Returns the last accepted equilibrium, its load factor, and why it stopped
+    when ``t < 1``.
     """
-    fun = partial(kkt_residual, model, inverse)
     n = model.n_q
 
     def body(s: _Trip) -> _Trip:
-        F, J, dFdt = linearise(fun, s.z, theta0, theta1, s.t_try)
+        F, J, dFdt = linearise(model, inverse, s.z, theta0, theta1, s.t_try)
         sol = lu_solve(J, -jnp.stack([F, dFdt], axis=1))
         dz, zdot = sol[:, 0], sol[:, 1]
         r = jnp.max(jnp.abs(F))
@@ -302,24 +371,27 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
             started=s.started | accept,
         )
 
+    # where the reference is admissible, the machine starts at the corrected first increment (t = 1);
+    # elsewhere at the reference (t = 0), whose first trip reports why it cannot be accepted
+    ok, z1, z_pred, zdot, k = first_increment(model, inverse, z0, theta0, theta1, opts)
     zero = jnp.zeros(())
     init = _Trip(
-        z=z0,
+        z=jnp.where(ok, z1, z0),
         z_acc=z0,
-        zdot_acc=jnp.zeros_like(z0),
-        z_pred=z0,
+        zdot_acc=jnp.where(ok, zdot, 0.0),
+        z_pred=jnp.where(ok, z_pred, z0),
         t_acc=zero,
-        t_try=zero,
+        t_try=jnp.where(ok, 1.0, zero),
         dt=jnp.ones(()),
         k=0,
         trips=0,
-        iterations=0,
+        iterations=jnp.where(ok, k, 0),
         status=jnp.asarray(Status.MAX_STEPS, jnp.int32),
         done=False,
-        started=False,
+        started=ok,
     )
     s = jax.lax.while_loop(lambda s: ~s.done & (s.trips < opts.max_trips), body, init)
-    return s.z_acc, s.t_acc, s.status, s.iterations
+    return Reached(z=s.z_acc, t=s.t_acc, status=s.status, iterations=s.iterations)
 
 
 # --- implicit differentiation ---------------------------------------------------------------------
@@ -359,14 +431,15 @@ def _equilibrium(model: Model, inverse: bool, z0, ok, theta, opts: Options) -> E
     finite = _finite(theta)
     z0 = jnp.where(ok & finite, z0, jnp.nan)
     stop = jax.lax.stop_gradient
-    z, t, status, it = continuation(model, inverse, z0, stop(theta0), stop(theta), opts)
+    reached = continuation(model, inverse, z0, stop(theta0), stop(theta), opts)
+    t, status, it = reached.t, reached.status, reached.iterations
     fun = partial(kkt_residual, model, inverse)
     # the last equilibrium reached lies at load factor t (1 when converged): describe and differentiate it there
     theta_t = _lerp(theta0, theta, stop(t))
-    z = implicit(fun, stop(z), theta_t)
+    z = implicit(fun, stop(reached.z), theta_t)
     q, lam, u = _split(model, z, theta_t, inverse)
     _, params_t, loads_t = theta_t
-    F, J, _ = linearise(fun, z, theta0, theta, stop(t))
+    F, J, _ = linearise(model, inverse, z, theta0, theta, stop(t), with_t=False)
     n, m = model.n_q, model.n_constraints
     eig = reduced_hessian_min_eig(J[:n, :n], J[n : n + m, :n])
     force = actuator_force(model, q, lam, u, params_t, loads_t)
@@ -407,8 +480,8 @@ def solve_direct(model: Model, u, params, loads, opts: Options = Options(), u_st
     z0 = jnp.concatenate([q0, multipliers(model, q0, u0, p0, l0)])
     if u_start is not None:
         z0 = jnp.where(ok, z0, jnp.nan)
-        z0, t, status, _ = continuation(model, False, z0, (u_start, p0, l0), (u, p0, l0), opts)
-        ok = ok & (status == Status.CONVERGED)
+        path = continuation(model, False, z0, (u_start, p0, l0), (u, p0, l0), opts)
+        z0, ok = path.z, ok & (path.status == Status.CONVERGED)
     return _equilibrium(model, False, z0, ok, (u, params, loads), opts)
 
 
