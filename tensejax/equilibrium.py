@@ -150,6 +150,44 @@ def reduced_hessian(H, A):
     return H[m:, m:]
 
 
+def _sqrt0(x):
+    """sqrt(x) for x >= 0 with a finite derivative at 0 (where it is taken as 0)."""
+    return jnp.where(x > 0, jnp.sqrt(jnp.where(x > 0, x, 1.0)), 0.0)
+
+
+def eigvalsh(S, sweeps: int = 8):
+    """Eigenvalues (ascending) of the symmetric S by cyclic Jacobi rotations (Numerical Recipes'
+    update formulas), ``sweeps`` rolled sweeps over every pair; convergence is quadratic (a 6 x 6
+    reaches rounding level in 5 or 6). The upper triangle is held as separate scalars, so that under
+    vmap every rotation is elementwise arithmetic on batch vectors; and no LAPACK custom call enters a
+    batched program (a syevd after the continuation loop wedged two-device CPU runs)."""
+    n = S.shape[0]
+    pairs = [(i, j) for i in range(n) for j in range(i, n)]
+    slot = {ij: k for k, ij in enumerate(pairs)}
+
+    def sweep(_, flat):
+        a = {ij: flat[k] for ij, k in slot.items()}
+        get = lambda i, j: a[(min(i, j), max(i, j))]  # noqa: E731
+        for p in range(n):
+            for q in range(p + 1, n):
+                d, apq = a[(q, q)] - a[(p, p)], a[(p, q)]
+                # t = tan of the angle that zeroes a_pq, the smaller root (|angle| <= pi/4)
+                den = jnp.abs(d) + _sqrt0(d * d + 4.0 * apq * apq)
+                t = jnp.where(den > 0, 2.0 * apq * jnp.where(d >= 0, 1.0, -1.0) / jnp.where(den > 0, den, 1.0), 0.0)
+                c = 1.0 / jnp.sqrt(1.0 + t * t)
+                s = t * c
+                for k in range(n):
+                    if k not in (p, q):
+                        akp, akq = get(k, p), get(k, q)
+                        a[(min(k, p), max(k, p))] = c * akp - s * akq
+                        a[(min(k, q), max(k, q))] = s * akp + c * akq
+                a[(p, p)], a[(q, q)], a[(p, q)] = a[(p, p)] - t * apq, a[(q, q)] + t * apq, jnp.zeros_like(apq)
+        return jnp.stack([a[ij] for ij in pairs])
+
+    flat = jax.lax.fori_loop(0, sweeps, sweep, jnp.stack([S[ij] for ij in pairs]))
+    return jnp.sort(jnp.stack([flat[slot[(i, i)]] for i in range(n)]))
+
+
 def positive_definite(S):
     """Whether the symmetric S is positive definite: every pivot of its symmetric elimination (an
     unpivoted LDL^T) is positive (Sylvester's criterion). Only the sign is computed, no eigenvalue."""
@@ -193,7 +231,7 @@ def reduced_hessian_min_eig(H, A):
     Positive means a strict local minimum of U on the constraint manifold: the general form of
     the paper's Sec. 4.8 test (Eqs. 45-47). Both blocks are read off the KKT matrix.
     """
-    return jnp.linalg.eigvalsh(reduced_hessian(H, A))[0]
+    return eigvalsh(reduced_hessian(H, A))[0]
 
 
 def actuator_force(model: Model, q, lam, u, params, loads):
@@ -205,7 +243,7 @@ def multipliers(model: Model, q, u, params, loads):
     """Least-squares lambda for given q: argmin |dU/dq + (d phi/dq)^T lambda|."""
     g = jax.grad(model.energy)(q, u, params, loads)
     A = jax.jacfwd(model.constraints)(q, u, params)
-    return jnp.linalg.solve(A @ A.T, -A @ g)
+    return lu_solve(A @ A.T, -(A @ g)[:, None])[:, 0]
 
 
 def _check(model: Model, inverse: bool, criterion: str, z, theta, J):
@@ -231,26 +269,29 @@ def _lerp(a, b, t):
 
 
 def linearise(model: Model, inverse: bool, z, theta0, theta1, t, with_t: bool = True):
-    """F, dF/dz (the KKT matrix J) and dF/dt at load factor t, from one forward Jacobian.
+    """F, dF/dz (the KKT matrix J) and dF/dt at load factor t.
 
-    Only q (and u for the inverse problem) and t are tangent directions: since eta is linear in
-    lambda and phi and the output do not depend on it, the lambda columns of J are [A^T; 0] with
-    A = d phi/dq, read off the q columns. ``with_t=False`` skips dF/dt (returned as None).
+    J comes from one forward Jacobian in q (and u for the inverse problem) at fixed parameters: since
+    eta is linear in lambda and phi and the output do not depend on it, the lambda columns are
+    [A^T; 0] with A = d phi/dq, read off the q columns. dF/dt is a separate directional derivative
+    (through parameters and loads, which the q tangents then need not carry). ``with_t=False`` skips
+    it (None is returned in its place).
     """
     n, m = model.n_q, model.n_constraints
     fun = partial(kkt_residual, model, inverse)
+    theta = _lerp(theta0, theta1, t)
     lam = z[n : n + m]
 
     def f(w):
-        F = fun(jnp.concatenate([w[:n], lam, w[n : n + len(z) - n - m]]), _lerp(theta0, theta1, w[-1] if with_t else t))
+        F = fun(jnp.concatenate([w[:n], lam, w[n:]]), theta)
         return F, F
 
-    w = jnp.concatenate([z[:n], z[n + m :]] + ([jnp.atleast_1d(t)] if with_t else []))
-    Jw, F = jax.jacfwd(f, has_aux=True)(w)
-    A = Jw[n : n + m, :n]
-    lam_cols = jnp.zeros((len(z), m)).at[:n].set(A.T)
-    J = jnp.concatenate([Jw[:, :n], lam_cols, Jw[:, n : len(z) - m]], axis=1)
-    return F, J, (Jw[:, -1] if with_t else None)
+    Jw, F = jax.jacfwd(f, has_aux=True)(jnp.concatenate([z[:n], z[n + m :]]))
+    lam_cols = jnp.zeros((len(z), m)).at[:n].set(Jw[n : n + m, :n].T)
+    J = jnp.concatenate([Jw[:, :n], lam_cols, Jw[:, n:]], axis=1)
+    if not with_t:
+        return F, J, None
+    return F, J, jax.jvp(lambda t: fun(z, _lerp(theta0, theta1, t)), (t,), (jnp.ones_like(t),))[1]
 
 
 class _Trip(NamedTuple):

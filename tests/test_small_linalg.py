@@ -1,10 +1,10 @@
-"""The unrolled linear algebra of the solver loop against NumPy's LAPACK."""
+"""The small dense linear algebra of the solver (no LAPACK inside batched programs) against NumPy's LAPACK."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tensejax.equilibrium import lu_solve, positive_definite, reduced_hessian
+from tensejax.equilibrium import eigvalsh, lu_solve, positive_definite, reduced_hessian
 
 RNG = np.random.default_rng(7)
 
@@ -34,3 +34,20 @@ def test_positive_definite_agrees_with_the_smallest_eigenvalue():
         G = RNG.normal(size=(6, 6))
         S = G @ G.T + RNG.uniform(-3.0, 1.0) * np.eye(6)
         assert bool(positive_definite(jnp.asarray(S))) == (np.linalg.eigvalsh(S)[0] > 0)
+
+
+def test_jacobi_eigenvalues_match_lapack_including_repeated_ones():
+    Q = np.linalg.qr(RNG.normal(size=(6, 6)))[0]
+    repeated = Q @ np.diag([-1.0, 1.0, 1.0, 2.0, 2.0, 3.0]) @ Q.T  # the symmetric pose has equal pairs
+    for S in [repeated, np.diag([3.0, -2.0, 1.0, 0.0, 5.0, 4.0])] + [G + G.T for G in RNG.normal(size=(100, 6, 6))]:
+        np.testing.assert_allclose(eigvalsh(jnp.asarray(S)), np.linalg.eigvalsh(S), rtol=0, atol=1e-12)
+
+
+def test_jacobi_smallest_eigenvalue_has_the_perturbation_derivative():
+    """d lambda_min / dS = v v^T for a simple eigenvalue with unit eigenvector v (first-order perturbation)."""
+    G = RNG.normal(size=(6, 6))
+    S, D = G + G.T, RNG.normal(size=(6, 6))
+    D = D + D.T
+    w, V = np.linalg.eigh(S)
+    _, dlam = jax.jvp(lambda S: eigvalsh(S)[0], (jnp.asarray(S),), (jnp.asarray(D),))
+    np.testing.assert_allclose(dlam, V[:, 0] @ D @ V[:, 0], rtol=1e-9)
