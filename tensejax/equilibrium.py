@@ -1,4 +1,5 @@
-"""The equilibrium engine: KKT residual (Eq. 14), damped Newton, load continuation, implicit derivatives.
+"""The equilibrium engine: KKT residual (Eq. 14), Broyden and damped Newton correctors, load
+continuation, implicit derivatives.
 
 Model-agnostic: it sees a :class:`~tensejax.model.Model` only. Unknowns ``z = (q, lambda)`` for the
 direct problem (Sec. 3.1) and ``z = (q, lambda, u)`` for the inverse problem (Sec. 3.2, Eq. 16).
