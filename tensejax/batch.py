@@ -15,11 +15,21 @@ from jax.sharding import PartitionSpec
 DEFAULT_CHUNK = 256
 
 
+def _pad(flat, n: int, size: int):
+    """The n leading points of every leaf, padded to ``size`` with copies of the last point."""
+    return jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], size - n, axis=0)]), flat)
+
+
 def _chunked(fn, flat, n: int, chunk: int):
-    """``fn`` over the n leading points of ``flat``, ``chunk`` at a time (jax.lax.map with batch_size)."""
+    """``fn`` over the n leading points of ``flat``, in equal chunks of at most ``chunk`` points
+    (``jax.lax.map``). The points are padded to a whole number of chunks rather than leaving a
+    remainder, which ``lax.map`` would compile as a second copy of the program."""
     if n <= chunk:
         return jax.vmap(lambda a: fn(*a))(flat)
-    return jax.lax.map(lambda a: fn(*a), flat, batch_size=chunk)
+    count = -(-n // chunk)
+    size = -(-n // count)  # the smallest equal chunks: fewer than ``count`` padded points
+    out = jax.lax.map(lambda a: fn(*a), _pad(flat, n, count * size), batch_size=size)
+    return jax.tree.map(lambda a: a[:n], out)
 
 
 def map_batched(fn, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHUNK, devices=None):
@@ -40,8 +50,7 @@ def map_batched(fn, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHU
     else:
         k = len(devices)
         per_device = -(-n // k)
-        pad = per_device * k - n  # copies of the last point, computed and dropped
-        flat = jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), flat)
+        flat = _pad(flat, n, per_device * k)  # copies of the last point, computed and dropped
         mesh = jax.sharding.Mesh(devices, ("batch",))
         local = lambda f: _chunked(fn, f, per_device, chunk)  # noqa: E731
         spec = PartitionSpec("batch")
