@@ -156,18 +156,20 @@ def _sqrt0(x):
     return jnp.where(x > 0, jnp.sqrt(jnp.where(x > 0, x, 1.0)), 0.0)
 
 
-def eigvalsh(S, sweeps: int = 8):
+def jacobi_eigh(S, vectors: bool = False, sweeps: int = 8):
     """Eigenvalues (ascending) of the symmetric S by cyclic Jacobi rotations (Numerical Recipes'
     update formulas), ``sweeps`` rolled sweeps over every pair; convergence is quadratic (a 6 x 6
-    reaches rounding level in 5 or 6). The upper triangle is held as separate scalars, so that under
-    vmap every rotation is elementwise arithmetic on batch vectors; and no LAPACK custom call enters a
-    batched program (a syevd after the continuation loop wedged two-device CPU runs)."""
+    reaches rounding level in 5 or 6). With ``vectors``, also the orthonormal eigenvectors (columns,
+    in the same order). Every entry is held as a separate scalar, so that under vmap each rotation is
+    elementwise arithmetic on batch vectors; and no LAPACK custom call enters a batched program (a
+    syevd after the continuation loop wedged two-device CPU runs)."""
     n = S.shape[0]
     pairs = [(i, j) for i in range(n) for j in range(i, n)]
-    slot = {ij: k for k, ij in enumerate(pairs)}
+    cells = [(i, j) for i in range(n) for j in range(n)] if vectors else []
 
-    def sweep(_, flat):
-        a = {ij: flat[k] for ij, k in slot.items()}
+    def sweep(_, carry):
+        a = dict(zip(pairs, carry[0], strict=True))
+        v = dict(zip(cells, carry[1], strict=True))
         get = lambda i, j: a[(min(i, j), max(i, j))]  # noqa: E731
         for p in range(n):
             for q in range(p + 1, n):
@@ -182,11 +184,31 @@ def eigvalsh(S, sweeps: int = 8):
                         akp, akq = get(k, p), get(k, q)
                         a[(min(k, p), max(k, p))] = c * akp - s * akq
                         a[(min(k, q), max(k, q))] = s * akp + c * akq
+                    if vectors:
+                        vkp, vkq = v[(k, p)], v[(k, q)]
+                        v[(k, p)], v[(k, q)] = c * vkp - s * vkq, s * vkp + c * vkq
                 a[(p, p)], a[(q, q)], a[(p, q)] = a[(p, p)] - t * apq, a[(q, q)] + t * apq, jnp.zeros_like(apq)
-        return jnp.stack([a[ij] for ij in pairs])
+        return jnp.stack([a[ij] for ij in pairs]), jnp.stack([v[ij] for ij in cells]) if vectors else carry[1]
 
-    flat = jax.lax.fori_loop(0, sweeps, sweep, jnp.stack([S[ij] for ij in pairs]))
-    return jnp.sort(jnp.stack([flat[slot[(i, i)]] for i in range(n)]))
+    start = (jnp.stack([S[ij] for ij in pairs]), jnp.eye(n).reshape(-1) if vectors else jnp.zeros(0))
+    flat, vflat = jax.lax.fori_loop(0, sweeps, sweep, start)
+    w = jnp.stack([flat[pairs.index((i, i))] for i in range(n)])
+    order = jnp.argsort(w)
+    return (w[order], vflat.reshape(n, n)[:, order]) if vectors else w[order]
+
+
+@jax.custom_jvp
+def eigvalsh(S):
+    """Eigenvalues (ascending) of the symmetric S (:func:`jacobi_eigh`), differentiated by first-order
+    perturbation theory, d lambda_i = v_i^T dS v_i (differentiating through the rotations instead
+    made reverse mode some 600 times slower)."""
+    return jacobi_eigh(S)
+
+
+@eigvalsh.defjvp
+def _eigvalsh_jvp(primals, tangents):
+    w, V = jacobi_eigh(primals[0], vectors=True)
+    return w, jnp.einsum("ji,jk,ki->i", V, tangents[0], V)
 
 
 def positive_definite(S):

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tensejax.equilibrium import eigvalsh, lu_solve, positive_definite, reduced_hessian
+from tensejax.equilibrium import eigvalsh, jacobi_eigh, lu_solve, positive_definite, reduced_hessian
 
 RNG = np.random.default_rng(7)
 
@@ -51,3 +51,13 @@ def test_jacobi_smallest_eigenvalue_has_the_perturbation_derivative():
     w, V = np.linalg.eigh(S)
     _, dlam = jax.jvp(lambda S: eigvalsh(S)[0], (jnp.asarray(S),), (jnp.asarray(D),))
     np.testing.assert_allclose(dlam, V[:, 0] @ D @ V[:, 0], rtol=1e-9)
+    grad = jax.grad(lambda S: eigvalsh(S)[0])(jnp.asarray(S))  # reverse mode: the transposed rule
+    np.testing.assert_allclose(grad, np.outer(V[:, 0], V[:, 0]), atol=1e-10)
+
+
+def test_jacobi_eigenvectors_diagonalise():
+    G = RNG.normal(size=(6, 6))
+    S = G + G.T
+    w, V = jacobi_eigh(jnp.asarray(S), vectors=True)
+    np.testing.assert_allclose(np.asarray(V).T @ np.asarray(V), np.eye(6), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(V).T @ S @ np.asarray(V), np.diag(w), atol=1e-12)
