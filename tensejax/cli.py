@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 
 import numpy as np
@@ -673,7 +674,16 @@ def main(argv=None) -> int:
     from .cache import enable_persistent_cache
 
     enable_persistent_cache()  # compiled solvers survive between invocations (TENSEJAX_NO_CACHE=1: off)
-    sys.exit(run(argv))
+    try:
+        try:
+            code = run(argv)
+        except SystemExit as done:  # --help: flush below like any other output
+            code = done.code
+        sys.stdout.flush()
+    except BrokenPipeError:  # stdout piped into a command that stopped reading (head): quiet, exit 1
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # the flush at exit must not fail again
+        code = 1
+    sys.exit(code)
 
 
 def run(argv=None) -> int:

@@ -137,3 +137,14 @@ def test_console_script():
     np.testing.assert_allclose(d["x"], closed.direct(jnp.array([2.0, 2.0, 2.0]), L), atol=1e-10)
     bad = subprocess.run([exe, "solve", "--rho", "x", "2", "2"], capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
+
+
+def test_closed_pipe_exits_quietly():
+    """Output piped into a reader that has already stopped (`tensejax solve ... | head -0`): exit 1 and no
+    traceback, instead of a BrokenPipeError from print and again from the flush at exit."""
+    cmd = [shutil.which("tensejax"), "solve", "--rho", "2", "2", "2", "--json"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # closed before the command has even imported jax
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 1
+    assert "Traceback" not in err and "BrokenPipe" not in err
