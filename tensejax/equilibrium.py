@@ -61,7 +61,7 @@ class Options(NamedTuple):
     max_correction: largest corrector move in q away from the predictor before a step counts as a jump.
     max_trips: cap on the total number of Newton iterations and continuation decisions per point.
     broyden_steps: quasi-Newton iterations allowed to the first attempt, the whole load in one
-        increment (:func:`one_increment`); a point it does not settle goes through adaptive continuation.
+        increment (:func:`first_increment`); a point it does not settle goes through adaptive continuation.
     criterion: ``"exact"`` stops continuation where the reduced Hessian loses definiteness;
         ``"paper"`` only where Newton fails or jumps (Sec. 3.3, condition 3).
     """
@@ -103,8 +103,8 @@ class Equilibrium(NamedTuple):
 # --- small dense linear algebra -------------------------------------------------------------------
 # Written with masks, static or loop-index slices and elementwise jnp ops over a static size, so that
 # vmap turns them into structure-of-arrays code along the batch axis: no LAPACK custom call (getrf,
-# geqrf, syevd) runs inside the continuation loop, where batched custom calls hop threads and where
-# large vmapped chunks were seen to hang the XLA CPU runtime.
+# geqrf, syevd) enters a batched solve, where batched custom calls hop threads and were seen to hang
+# the XLA CPU runtime (large vmapped chunks; any solve on two CPU devices).
 
 
 def lu_solve(M, B):
