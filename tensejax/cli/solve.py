@@ -1,0 +1,133 @@
+"""``tensejax`` subcommands: solve, inverse and reproduce."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .common import (
+    EXIT_NO_EQUILIBRIUM,
+    InvalidInput,
+    add_params,
+    finite_float,
+    loads_from,
+    params_from,
+    positive_float,
+    print_json,
+    table,
+)
+
+
+def equilibrium_dict(e) -> dict:
+    """The JSON object of one equilibrium (keys of ``tensejax solve --json``)."""
+    from ..equilibrium import Status
+
+    return {
+        "status": Status(int(e.status)).name.lower(),
+        "message": Status(int(e.status)).message,
+        "x": e.x,
+        "q": e.q,
+        "lambda": e.lam,
+        "rho": e.rho,
+        "nodes": {"A": e.nodes["A"], "C": e.nodes["C"]},
+        "cable_tension": e.cable_tension,
+        "actuator_force": e.actuator_force,
+        "spring_length": e.spring_length,
+        "residual": float(e.residual),
+        "iterations": int(e.iterations),
+        "min_reduced_hessian_eig": float(e.min_reduced_hessian_eig),
+        "stable": bool(e.stable),
+        "load_factor": float(e.load_factor),
+    }
+
+
+def _cmd_equilibrium(args, inverse: bool) -> int:
+    from .. import statics
+
+    params = params_from(args)
+    forces, tripod = loads_from(args)
+    if inverse:
+        if args.x[2] <= 0:
+            raise InvalidInput("--x: z must be > 0 (the z > 0 branch, Eq. 24)")
+        e = statics.inverse(np.asarray(args.x), params, forces=forces, tripod=tripod, criterion=args.criterion)
+    else:
+        e = statics.solve(np.asarray(args.rho), params, forces=forces, tripod=tripod, criterion=args.criterion)
+    d = equilibrium_dict(e)
+    if not inverse:
+        d.pop("rho")
+    print_json(d) if args.json else print(table(d))
+    return 0 if d["status"] == "converged" else EXIT_NO_EQUILIBRIUM
+
+
+def add_solve(sub) -> None:
+    p = sub.add_parser(
+        "solve",
+        help="direct static problem: the equilibrium for given actuator lengths",
+        description="Direct static problem (Sec. 3.1): the stable equilibrium for actuator lengths rho, under "
+        "gravity and external loads, from the closed-form unloaded equilibrium by load continuation. "
+        "Exit 0: converged to a stable equilibrium; 3: none found (the status says why); 2: invalid input.",
+    )
+    p.add_argument(
+        "--rho",
+        nargs=3,
+        type=positive_float,
+        required=True,
+        metavar=("R1", "R2", "R3"),
+        help="actuator lengths rho_1..rho_3",
+    )
+    _add_common(p)
+    p.set_defaults(run=lambda a: _cmd_equilibrium(a, inverse=False))
+
+
+def add_inverse(sub) -> None:
+    p = sub.add_parser(
+        "inverse",
+        help="inverse static problem: actuator lengths that put the effector at x",
+        description="Inverse static problem (Sec. 3.2): actuator lengths rho and the equilibrium that place the "
+        "effector at x (Eqs. 14, 16) under gravity and loads, warm-started by Eqs. 26-28. Exit codes as solve.",
+    )
+    p.add_argument(
+        "--x", nargs=3, type=finite_float, required=True, metavar=("X", "Y", "Z"), help="effector position (z > 0)"
+    )
+    _add_common(p)
+    p.set_defaults(run=lambda a: _cmd_equilibrium(a, inverse=True))
+
+
+def _add_common(p) -> None:
+    add_params(p)
+    p.add_argument(
+        "--criterion",
+        choices=["exact", "paper"],
+        default="exact",
+        help="stability criterion during load continuation (default exact)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _cmd_reproduce(args) -> int:
+    from .. import report
+    from ..progress import Progress
+
+    with Progress("reproduce", len(report.SECTIONS), delay=0.0) as bar:
+        result = report.reproduce(args.out, progress=bar)
+    if args.json:
+        print_json(result)
+    else:
+        differs = [r for r in result["rows"] if r["verdict"] != "agreed"]
+        print(f"wrote {args.out}/report.md, report.json and {len(result['figures'])} figures")
+        print(f"{len(result['rows'])} claims: {len(result['rows']) - len(differs)} agreed, {len(differs)} differ")
+        for r in differs:
+            print(f"  differs: {r['claim']} ({r['where']})")
+    return 0
+
+
+def add_reproduce(sub) -> None:
+    p = sub.add_parser(
+        "reproduce",
+        help="reproduce the paper: figures 5-9, figures beyond it, and the paper-versus-tensejax report",
+        description="Recompute everything the paper computes, with the paper's parameters (K = 1, L = sqrt(2)/2, "
+        "psi = [2, 2, 2], actuator range [1.5, 3]), and write fig5..fig9 (PNG and PDF), the figures the paper could "
+        "not make, report.md and report.json into --out. Nothing to configure.",
+    )
+    p.add_argument("--out", default="reproduce-out", help="output folder (default reproduce-out)")
+    p.add_argument("--json", action="store_true", help="print the report rows as JSON")
+    p.set_defaults(run=_cmd_reproduce)

@@ -1,0 +1,153 @@
+"""``tensejax`` subcommands: stiffness and maps."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .common import (
+    EXIT_NO_EQUILIBRIUM,
+    InvalidInput,
+    Parser,
+    add_params,
+    loads_from,
+    params_from,
+    positive_float,
+    print_json,
+    table,
+    to_json,
+)
+
+
+def _stiffness_dict(comp, params, method: str, df) -> dict:
+    """The JSON object of ``tensejax stiffness --json`` at one configuration."""
+    from .. import stiffness
+    from ..equilibrium import Status
+
+    status = Status(int(comp.status))
+    pr = stiffness.principal(comp, params.K)
+    d = {
+        "method": method,
+        "status": status.name.lower(),
+        "message": status.message,
+        "x": comp.equilibrium.x,
+        "compliance": comp.blocks,
+        "axis_stiffness": stiffness.axis_stiffness(comp, params.K),
+        "principal": [
+            {
+                "node": i + 1,
+                "stiffness": pr.stiffness[i],
+                "directions": pr.directions[i],
+                "actuator_angle_deg": float(pr.actuator_angle[i]),
+            }
+            for i in range(3)
+        ],
+    }
+    if method == "fd":
+        d["df"] = params.K / 1000.0 if df is None else df
+    return d
+
+
+def _cmd_stiffness(args) -> int:
+    from .. import stiffness
+
+    params = params_from(args)
+    forces, tripod = loads_from(args)
+    rho = np.asarray(args.rho)
+    if args.method == "exact":
+        comp = stiffness.compliance(rho, params, forces=forces, tripod=tripod)
+    else:
+        comp = stiffness.fd_stiffness(rho, params, forces=forces, tripod=tripod, df=args.df)
+    d = _stiffness_dict(comp, params, args.method, args.df)
+    if args.json:
+        print_json(d)
+    else:
+        principal = {f"C{p['node']}": p["stiffness"] for p in d["principal"]}
+        angle = {f"C{p['node']}": p["actuator_angle_deg"] for p in d["principal"]}
+        print(table({**{k: d[k] for k in ("method", "status", "x", "axis_stiffness")}, "principal": principal}))
+        print(table({"e_max vs A_iC_i (deg)": angle}))
+    return 0 if d["status"] == "converged" else EXIT_NO_EQUILIBRIUM
+
+
+def add_stiffness(sub) -> None:
+    p = sub.add_parser(
+        "stiffness",
+        help="stiffness of the nodes C1..C3 at one configuration (exact, or the paper's finite differences)",
+        description="Stiffness of the 3-PUPS at the nodes C1, C2, C3 (Sec. 3.4) for actuator lengths rho, under "
+        "gravity and loads: compliance blocks C_ii, stiffness along X, Y, Z (Eq. 18, normalised by K) and "
+        "principal stiffnesses and directions (largest first). --method exact linearises the equilibrium "
+        "(KKT) system; --method fd is the paper's +-df finite difference (df = K/1000). "
+        "Exit 0: stable equilibrium; 3: none found; 2: invalid input.",
+    )
+    p.add_argument(
+        "--rho", nargs=3, type=positive_float, required=True, metavar=("R1", "R2", "R3"), help="actuator lengths"
+    )
+    add_params(p)
+    p.add_argument("--method", choices=["exact", "fd"], default="exact", help="exact (default) or fd (Eq. 18)")
+    p.add_argument("--df", type=positive_float, help="force increment of --method fd (default K/1000)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=_cmd_stiffness)
+
+
+def _cmd_map_stiffness(args) -> int:
+    import json
+
+    from .. import stiffness
+    from ..progress import Progress
+
+    params = params_from(args)
+    forces, tripod = loads_from(args)
+    if args.rho_min >= args.rho_max:
+        raise InvalidInput("--rho-min must be smaller than --rho-max")
+    with Progress("stiffness map", args.n * args.n) as bar:
+        smap = stiffness.stiffness_map(
+            args.z, args.n, args.rho_min, args.rho_max, args.node, params, forces=forces, tripod=tripod,
+            extent=args.extent, method=args.method, df=args.df, progress=bar.update,
+        )  # fmt: skip
+    summary = stiffness.map_summary(smap)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(to_json({**smap._asdict(), "summary": summary}), f)
+    if args.plot:
+        from .. import plot
+
+        plot.save(plot.fig6_stiffness_maps(smap), args.plot)
+    print_json(summary)
+    return 0 if summary["points_inside"] > 0 else EXIT_NO_EQUILIBRIUM
+
+
+def add_map_stiffness(maps) -> None:
+    p = maps.add_parser(
+        "stiffness",
+        help="stiffness of one node over a slice z = const of the Cartesian workspace (Fig. 6)",
+        description="Stiffness of node C_NODE along X, Y, Z (Eq. 18, normalised by K) over an N x N grid of "
+        "effector positions at height Z (Fig. 6): inverse statics with gravity and loads, then the exact "
+        "compliance (or --method fd, the paper's finite differences). Points with rho outside "
+        "[rho-min, rho-max] or without a stable equilibrium are masked. Prints a JSON summary (maxima and "
+        "where); --json FILE writes the whole map, --plot FILE the three panels. Exit 3 if no point is inside.",
+    )
+    p.add_argument("--z", type=positive_float, default=2.0, help="height of the slice (default 2)")
+    p.add_argument("--n", type=int, default=101, help="grid points per side (default 101)")
+    p.add_argument("--rho-min", type=positive_float, default=1.5, help="shortest actuator length (default 1.5)")
+    p.add_argument("--rho-max", type=positive_float, default=3.0, help="longest actuator length (default 3)")
+    p.add_argument("--node", type=int, choices=[1, 2, 3], default=1, help="node C_i (default 1)")
+    p.add_argument("--extent", type=positive_float, help="half-width of the grid (default sqrt(rho_max^2 - z^2))")
+    p.add_argument("--method", choices=["exact", "fd"], default="exact", help="exact (default) or fd (Eq. 18)")
+    p.add_argument("--df", type=positive_float, help="force increment of --method fd (default K/1000)")
+    add_params(p)
+    p.add_argument("--plot", metavar="FILE", help="write Fig. 6 (three panels) to FILE (.png, .pdf, ...)")
+    p.add_argument("--json", metavar="FILE", help="write the map (grid, stiffness, rho, mask, status) to FILE")
+    p.set_defaults(run=_cmd_map_stiffness)
+
+
+MAPS = [add_map_stiffness]  # `tensejax map <name>`: add a map by writing add_map_<name>(maps)
+
+
+def add_map(sub) -> None:
+    p = sub.add_parser(
+        "map",
+        help="maps over slices of the workspace (stiffness, ...)",
+        description="Quantities mapped over a grid of configurations; one sub-command per quantity.",
+    )
+    maps = p.add_subparsers(dest="map", required=True, parser_class=Parser)
+    for add in MAPS:
+        add(maps)
