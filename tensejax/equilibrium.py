@@ -271,13 +271,12 @@ def multipliers(model: Model, q, u, params, loads):
 
 def _check(model: Model, inverse: bool, criterion: str, z, theta, J):
     """Status of a converged point: stability (exact criterion: the reduced Hessian is positive
-    definite), cable tension (lambda > 0), actuator compression (d eta/du > 0). J is the KKT matrix at z."""
+    definite) and the model's admissibility rule (for the 3-PUPS: cable tension lambda > 0, actuator
+    compression d eta/du > 0). J is the KKT matrix at z."""
     n, m = model.n_q, model.n_constraints
     q, lam, u = _split(model, z, theta, inverse)
     _, params, loads = theta
-    force = actuator_force(model, q, lam, u, params, loads)
-    status = jnp.where(jnp.all(force > 0), Status.CONVERGED, Status.ACTUATOR_IN_TENSION)
-    status = jnp.where(jnp.all(lam > 0), status, Status.CABLE_SLACK)
+    status = model.admissible(lam, actuator_force(model, q, lam, u, params, loads))
     if criterion == "exact":
         stable = positive_definite(reduced_hessian(J[:n, :n], J[n : n + m, :n]))
         status = jnp.where(stable, status, Status.UNSTABLE)

@@ -1,21 +1,23 @@
 """The interface between a mechanism and the engine: pure functions, nothing else.
 
-A second mechanism needs a new file under ``mechanisms/`` that builds one :class:`Model`.
+A second mechanism needs a new file under ``mechanisms/`` that builds one :class:`Model`; a structure
+described in a file builds one with :func:`tensejax.mechanisms.nodal.model`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from dataclasses import dataclass
 
 
-class Model(NamedTuple):
-    """A tensegrity mechanism as pure functions of ``q`` (generalised coordinates), ``u`` (actuator
-    inputs), ``params`` and ``loads`` (pytrees).
+@dataclass(frozen=True, eq=False)
+class Model:
+    """A tensegrity mechanism as pure functions of ``q`` (generalised coordinates), ``u`` (the inputs:
+    actuator lengths), ``params`` and ``loads`` (pytrees). Hashable by identity, so that it can be a
+    static argument of ``jax.jit``; its fields are functions and sizes, never arrays.
 
     energy(q, u, params, loads) -> scalar: potential energy minus the work of the loads.
-    constraints(q, u, params) -> (n_constraints,): cable constraints, zero when satisfied; a cable is
-        taut when its multiplier is positive.
+    constraints(q, u, params) -> (n_constraints,): length constraints (cables, bars), zero when satisfied.
     output(q, u, params) -> (n_out,): the effector pose.
     warm_start(u, params) -> (q0, ok): an equilibrium of the reference problem, exact, and whether it
         exists for these inputs.
@@ -24,11 +26,13 @@ class Model(NamedTuple):
         load continuation goes linearly from it to the requested one.
     describe(q, lam, u, params) -> dict: named quantities at an equilibrium (nodes, cable_tension,
         spring_length).
+    admissible(lam, actuator_force) -> Status code: whether the multipliers (cable and bar forces) and
+        the actuator forces dEta/du are admissible, CONVERGED if so; e.g. taut cables (lambda > 0) and
+        compressed actuators (dEta/du > 0) for the 3-PUPS.
     """
 
     n_q: int
     n_constraints: int
-    n_inputs: int
     energy: Callable
     constraints: Callable
     output: Callable
@@ -36,3 +40,4 @@ class Model(NamedTuple):
     inverse_warm_start: Callable
     reference: Callable
     describe: Callable
+    admissible: Callable

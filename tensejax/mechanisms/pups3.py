@@ -14,6 +14,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..equilibrium import Status
 from ..model import Model
 from . import pups3_closed as closed
 
@@ -162,10 +163,15 @@ def describe(q: jax.Array, lam: jax.Array, rho: jax.Array, params: Params) -> di
     }
 
 
+def admissible(lam: jax.Array, actuator_force: jax.Array) -> jax.Array:
+    """Taut cables (lambda > 0, Sec. 3.3 condition 1) and compressed actuators (condition 2)."""
+    status = jnp.where(jnp.all(actuator_force > 0), Status.CONVERGED, Status.ACTUATOR_IN_TENSION)
+    return jnp.where(jnp.all(lam > 0), status, Status.CABLE_SLACK)
+
+
 MODEL = Model(
     n_q=9,
     n_constraints=3,
-    n_inputs=3,
     energy=energy,
     constraints=constraints,
     output=lambda q, rho, params: output(q, rho),
@@ -173,4 +179,5 @@ MODEL = Model(
     inverse_warm_start=inverse_warm_start,
     reference=reference,
     describe=describe,
+    admissible=admissible,
 )
