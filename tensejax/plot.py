@@ -6,9 +6,14 @@ labels its axes with units and states the normalisation (forces and stiffness di
 
 from __future__ import annotations
 
+import sys
+
 import matplotlib
 
-matplotlib.use("Agg")
+# Scripts and the CLI stay headless (Agg); inside a Jupyter kernel the kernel's backend (inline) is kept,
+# or the notebooks' figures would never be displayed.
+if "ipykernel" not in sys.modules:
+    matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 
