@@ -31,6 +31,8 @@ class Status(IntEnum):
     FOLD = 7
     JUMP = 8
     INVALID_INPUT = 9
+    SADDLE = 10
+    MAX_TRIPS = 11
 
     @property
     def message(self) -> str:
@@ -38,16 +40,21 @@ class Status(IntEnum):
 
 
 _MESSAGES = {
-    Status.CONVERGED: "converged to a stable equilibrium with taut cables and compressed actuators",
+    Status.CONVERGED: "converged under the full loads to a stable equilibrium (reduced Hessian positive definite) "
+    "that the model admits (3-PUPS: taut cables, compressed actuators)",
     Status.MAX_STEPS: "Newton's method did not converge from the warm start",
     Status.NONFINITE: "the iteration produced a non-finite value",
     Status.OUTSIDE_WORKSPACE: "no reference equilibrium exists for these inputs (outside the workspace)",
-    Status.UNSTABLE: "the equilibrium lost stability (reduced Hessian not positive definite)",
+    Status.UNSTABLE: "the equilibrium is not stable (reduced Hessian not positive definite); load_factor says how "
+    "much of the load was reached",
     Status.CABLE_SLACK: "a cable went slack (non-positive tension)",
     Status.ACTUATOR_IN_TENSION: "an actuator went into tension",
     Status.FOLD: "load continuation could not proceed: the branch folds (no nearby equilibrium)",
     Status.JUMP: "load continuation could not proceed: the equilibrium jumps to another branch",
     Status.INVALID_INPUT: "non-finite inputs, parameters or loads",
+    Status.SADDLE: "an equilibrium under the full loads, accepted by the paper's criterion, but not a minimum: "
+    "the reduced Hessian is not positive definite",
+    Status.MAX_TRIPS: "continuation ran out of Options.max_trips before reaching the full loads",
 }
 
 
@@ -132,6 +139,19 @@ def lu_solve(M, B):
         return jax.lax.dynamic_update_index_in_dim(X, (row[n:] - row[:n] @ X) / at(row, i, 0, keepdims=False), i, 0)
 
     return jax.lax.fori_loop(0, n, substitute, jnp.zeros_like(B))
+
+
+def linear_solve(M, B):
+    """Solve M X = B (B (n,) or (n, r)) by :func:`lu_solve`, differentiable in M and B in forward and
+    reverse mode: ``jax.lax.custom_linear_solve`` makes every derivative another solve with M or M^T
+    (dX = M^{-1} (dB - dM X)), never the elimination loop differentiated or transposed."""
+
+    def lu(A, b):
+        return lu_solve(A, b[:, None])[:, 0] if b.ndim == 1 else lu_solve(A, b)
+
+    return jax.lax.custom_linear_solve(
+        lambda X: M @ X, B, solve=lambda _, b: lu(M, b), transpose_solve=lambda _, b: lu(M.T, b)
+    )
 
 
 def reduced_hessian(H, A):
@@ -290,27 +310,30 @@ def _lerp(a, b, t):
     return jax.tree.map(lambda x, y: x + t * (y - x), a, b)
 
 
-def linearise(model: Model, inverse: bool, z, theta0, theta1, t, with_t: bool = True):
-    """F, dF/dz (the KKT matrix J) and dF/dt at load factor t.
-
-    J comes from one forward Jacobian in q (and u for the inverse problem) at fixed parameters: since
-    eta is linear in lambda and phi and the output do not depend on it, the lambda columns are
-    [A^T; 0] with A = d phi/dq, read off the q columns. dF/dt is a separate directional derivative
-    (through parameters and loads, which the q tangents then need not carry). ``with_t=False`` skips
-    it (None is returned in its place).
-    """
+def kkt_matrix(model: Model, inverse: bool, z, theta):
+    """F(z; theta) and the KKT matrix J = dF/dz, from one forward Jacobian in q (and u for the inverse
+    problem) at fixed parameters: since eta is linear in lambda and phi and the output do not depend
+    on it, the lambda columns are [A^T; 0] with A = d phi/dq, read off the q columns."""
     n, m = model.n_q, model.n_constraints
-    fun = partial(kkt_residual, model, inverse)
-    theta = _lerp(theta0, theta1, t)
     lam = z[n : n + m]
 
     def f(w):
-        F = fun(jnp.concatenate([w[:n], lam, w[n:]]), theta)
+        F = kkt_residual(model, inverse, jnp.concatenate([w[:n], lam, w[n:]]), theta)
         return F, F
 
     Jw, F = jax.jacfwd(f, has_aux=True)(jnp.concatenate([z[:n], z[n + m :]]))
     lam_cols = jnp.zeros((len(z), m)).at[:n].set(Jw[n : n + m, :n].T)
-    J = jnp.concatenate([Jw[:, :n], lam_cols, Jw[:, n:]], axis=1)
+    return F, jnp.concatenate([Jw[:, :n], lam_cols, Jw[:, n:]], axis=1)
+
+
+def linearise(model: Model, inverse: bool, z, theta0, theta1, t, with_t: bool = True):
+    """F, dF/dz (the KKT matrix J, :func:`kkt_matrix`) and dF/dt at load factor t.
+
+    dF/dt is a separate directional derivative (through parameters and loads, which the q tangents
+    of J then need not carry). ``with_t=False`` skips it (None is returned in its place).
+    """
+    fun = partial(kkt_residual, model, inverse)
+    F, J = kkt_matrix(model, inverse, z, _lerp(theta0, theta1, t))
     if not with_t:
         return F, J, None
     return F, J, jax.jvp(lambda t: fun(z, _lerp(theta0, theta1, t)), (t,), (jnp.ones_like(t),))[1]
@@ -454,30 +477,33 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         started=ok,
     )
     s = jax.lax.while_loop(lambda s: ~s.done & (s.trips < opts.max_trips), body, init)
-    return Reached(z=s.z_acc, t=s.t_acc, status=s.status, iterations=s.iterations)
+    status = jnp.where(s.done, s.status, Status.MAX_TRIPS)  # stopped by the trip cap, not by a decision
+    return Reached(z=s.z_acc, t=s.t_acc, status=status, iterations=s.iterations)
 
 
 # --- implicit differentiation ---------------------------------------------------------------------
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0,))
-def implicit(residual, z, theta):
-    """Return the root z of residual(., theta) with derivatives from the implicit function theorem:
-    dz = -J^{-1} (dF/dtheta) dtheta with J = dF/dz (Eq. 14's Jacobian, the KKT matrix).
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+def implicit(model: Model, inverse: bool, z, theta):
+    """Return the root z of the KKT residual F(., theta) (Eq. 14; Eq. 16 too for the inverse problem)
+    with derivatives from the implicit function theorem: dz = -J^{-1} (dF/dtheta) dtheta, J = dF/dz
+    the KKT matrix (:func:`kkt_matrix`).
 
     ``z`` must already be a root; its own tangent is ignored. Forward and reverse mode both work
-    (the linear solve is transposable), and so do higher orders, since the rule re-enters itself.
+    (:func:`linear_solve` is transposable), and so do higher orders, since the rule re-enters itself.
+    No LAPACK call: the rule stays batchable and shardable.
     """
     return z
 
 
 @implicit.defjvp
-def _implicit_jvp(residual, primals, tangents):
+def _implicit_jvp(model, inverse, primals, tangents):
     z, theta = primals
-    z = implicit(residual, z, theta)
-    J = jax.jacfwd(residual)(z, theta)
-    _, rhs = jax.jvp(lambda th: residual(z, th), (theta,), (tangents[1],))
-    return z, -jnp.linalg.solve(J, rhs)
+    z = implicit(model, inverse, z, theta)
+    _, J = kkt_matrix(model, inverse, z, theta)
+    _, rhs = jax.jvp(partial(kkt_residual, model, inverse, z), (theta,), (tangents[1],))
+    return z, -linear_solve(J, rhs)
 
 
 # --- direct and inverse problems for one point ----------------------------------------------------
@@ -487,47 +513,67 @@ def _finite(tree):
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree.leaves(tree)]))
 
 
-def _equilibrium(model: Model, inverse: bool, z0, ok, theta, opts: Options) -> Equilibrium:
-    _, params, loads = theta
-    params0, loads0 = model.reference(params, loads)
-    theta0 = (theta[0], params0, loads0)
-    finite = _finite(theta)
-    z0 = jnp.where(ok & finite, z0, jnp.nan)
+def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options) -> Equilibrium:
+    """Continuation from the reference equilibrium z0 to the requested parameters and loads theta;
+    ``start`` is CONVERGED where z0 exists, else the status to report (OUTSIDE_WORKSPACE, or why an
+    input path failed)."""
+    ok = start == Status.CONVERGED
     stop = jax.lax.stop_gradient
-    reached = continuation(model, inverse, z0, stop(theta0), stop(theta), opts)
+    finite = _finite(theta)
+    ref = model.reference(theta[1], theta[2])
+    z0 = jnp.where(ok & finite, z0, jnp.nan)
+    reached = continuation(model, inverse, stop(z0), stop((theta[0], *ref)), stop(theta), opts)
     t, status, it = reached.t, reached.status, reached.iterations
-    fun = partial(kkt_residual, model, inverse)
+    status = jnp.where(ok, status, start)
+    status = jnp.where(finite, status, Status.INVALID_INPUT)
+    found = ok & finite & jnp.all(jnp.isfinite(reached.z))
+    status = jnp.where(found | ~finite | ~ok, status, Status.NONFINITE)
+    # Where no equilibrium was found, the inputs enter through stop_gradient and every field is NaN by
+    # jnp.where (not by a product with NaN): whatever such a point computes, NaN included, reaches
+    # neither a value nor a derivative of the other points (a gradient of a reduction stays finite).
+    theta = jax.tree.map(lambda a: jnp.where(found, a, stop(a)), theta)
+    _, params, loads = theta
+    theta0 = (theta[0], *model.reference(params, loads))
     # the last equilibrium reached lies at load factor t (1 when converged): describe and differentiate it there
     theta_t = _lerp(theta0, theta, stop(t))
-    z = implicit(fun, stop(reached.z), theta_t)
+    z = implicit(model, inverse, stop(reached.z), theta_t)
     q, lam, u = _split(model, z, theta_t, inverse)
     _, params_t, loads_t = theta_t
-    F, J, _ = linearise(model, inverse, z, theta0, theta, stop(t), with_t=False)
+    F, J = kkt_matrix(model, inverse, z, theta_t)
     n, m = model.n_q, model.n_constraints
     eig = reduced_hessian_min_eig(J[:n, :n], J[n : n + m, :n])
+    # one stability test for the status and for ``stable``: the smallest eigenvalue at the point returned
+    # (a saddle that the paper's criterion accepted, or a rounding-level disagreement with the pivots)
+    not_min = (status == Status.CONVERGED) & ~(eig > 0)
+    status = jnp.where(not_min, Status.SADDLE if opts.criterion == "paper" else Status.UNSTABLE, status)
     force = actuator_force(model, q, lam, u, params_t, loads_t)
-    residual = jnp.max(jnp.abs(F))
-    status = jnp.where(ok, status, Status.OUTSIDE_WORKSPACE)
-    status = jnp.where(finite, status, Status.INVALID_INPUT)
-    status = jnp.where(jnp.all(jnp.isfinite(z)) | ~finite | ~ok, status, Status.NONFINITE)
-    nan = jnp.where(ok & finite, 1.0, jnp.nan)
     info = model.describe(q, lam, u, params_t)
+    keep = partial(jax.tree.map, lambda a: jnp.where(found, a, jnp.nan))
     return Equilibrium(
-        x=model.output(q, u, params_t) * nan,
-        q=q * nan,
-        lam=lam * nan,
-        rho=u * nan,
-        nodes=jax.tree.map(lambda a: a * nan, info["nodes"]),
-        cable_tension=info["cable_tension"] * nan,
-        actuator_force=force * nan,
-        spring_length=info["spring_length"] * nan,
-        residual=residual * nan,
+        x=keep(model.output(q, u, params_t)),
+        q=keep(q),
+        lam=keep(lam),
+        rho=keep(u),
+        nodes=keep(info["nodes"]),
+        cable_tension=keep(info["cable_tension"]),
+        actuator_force=keep(force),
+        spring_length=keep(info["spring_length"]),
+        residual=keep(jnp.max(jnp.abs(F))),
         iterations=it,
-        min_reduced_hessian_eig=eig * nan,
-        stable=(eig > 0) & ok & finite & (t >= 1.0),  # stable under the full loads, not a point short of them
+        min_reduced_hessian_eig=keep(eig),
+        stable=found & (t >= 1.0) & (eig > 0),  # stable under the full loads, not a point short of them
         status=status.astype(jnp.int32),
-        load_factor=t * nan,
+        load_factor=keep(t),
     )
+
+
+def _start_path(model: Model, inverse: bool, z0, ok, a, b, p0, l0, opts: Options):
+    """Follow the reference equilibrium z0 at a (inputs, or the output for the inverse problem) along
+    the straight path to b at the reference parameters and loads (the paper's actuator-path
+    continuation). Returns the equilibrium reached at b and why it failed where it did not get there
+    (OUTSIDE_WORKSPACE where the reference itself does not exist)."""
+    path = continuation(model, inverse, jnp.where(ok, z0, jnp.nan), (a, p0, l0), (b, p0, l0), opts)
+    return path.z, jnp.where(ok, path.status, Status.OUTSIDE_WORKSPACE)
 
 
 def solve_direct(model: Model, u, params, loads, opts: Options = Options(), u_start=None) -> Equilibrium:
@@ -538,22 +584,28 @@ def solve_direct(model: Model, u, params, loads, opts: Options = Options(), u_st
     continuation), then ramps gravity and loads (Sec. 3.1).
     """
     p0, l0 = model.reference(params, loads)
-    q0, ok = model.warm_start(u if u_start is None else u_start, params)
     u0 = u if u_start is None else u_start
+    q0, ok = model.warm_start(u0, params)
     z0 = jnp.concatenate([q0, multipliers(model, q0, u0, p0, l0)])
+    start = jnp.where(ok, Status.CONVERGED, Status.OUTSIDE_WORKSPACE)
     if u_start is not None:
-        z0 = jnp.where(ok, z0, jnp.nan)
-        path = continuation(model, False, z0, (u_start, p0, l0), (u, p0, l0), opts)
-        z0, ok = path.z, ok & (path.status == Status.CONVERGED)
-    return _equilibrium(model, False, z0, ok, (u, params, loads), opts)
+        z0, start = _start_path(model, False, z0, ok, u_start, u, p0, l0, opts)
+    return _equilibrium(model, False, z0, start, (u, params, loads), opts)
 
 
-def solve_inverse(model: Model, x, params, loads, opts: Options = Options()) -> Equilibrium:
+def solve_inverse(model: Model, x, params, loads, opts: Options = Options(), x_start=None) -> Equilibrium:
     """Inverse static problem (Sec. 3.2) at one pose x: Eq. 14 with the output constraint Eq. 16,
-    unknowns (q, lambda, u), warm-started by the model's closed-form inverse."""
-    u0, ok_u = model.inverse_warm_start(x, params)
+    unknowns (q, lambda, u), warm-started by the model's inverse (a closed form for the 3-PUPS), or,
+    with ``x_start``, by following the reference equilibrium whose output is x_start along the
+    straight path of the output to x (for models without a closed-form inverse)."""
+    x0 = x if x_start is None else x_start
+    u0, ok_u = model.inverse_warm_start(x0, params)
     q0, ok_q = model.warm_start(u0, params)
     p0, l0 = model.reference(params, loads)
     lam0 = multipliers(model, q0, u0, p0, l0)
     z0 = jnp.concatenate([q0, lam0, u0])
-    return _equilibrium(model, True, z0, ok_u & ok_q, (x, params, loads), opts)
+    ok = ok_u & ok_q
+    start = jnp.where(ok, Status.CONVERGED, Status.OUTSIDE_WORKSPACE)
+    if x_start is not None:
+        z0, start = _start_path(model, True, z0, ok, x_start, x, p0, l0, opts)
+    return _equilibrium(model, True, z0, start, (x, params, loads), opts)

@@ -1,0 +1,286 @@
+"""Analyses of any described structure: equilibrium, inverse statics, compliance and stiffness at any
+node, workspace maps over input grids. Batched and differentiable like the 3-PUPS front end
+(:mod:`tensejax.statics`), on the nodal model (:mod:`tensejax.mechanisms.nodal`).
+
+``prepare(structure)`` finds the reference equilibrium from the drawing (:func:`tensejax.relax.relax`);
+every other solve starts there and follows the straight input path to the requested inputs (the
+paper's actuator-path continuation, Sec. 3.1), then ramps parameters and loads.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import structure as description
+from .batch import DEFAULT_CHUNK, broadcast_leaves, map_batched
+from .equilibrium import Equilibrium, Options, Status, solve_direct, solve_inverse
+from .mechanisms import nodal
+from .mechanisms.nodal import StructureParams
+from .model import Model
+from .relax import relax
+from .statics import _finish
+from .stiffness import node_response
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Tensegrity:
+    """A structure ready for analysis: its layout, its engine model and the reference equilibrium
+    ``z_ref`` at the described inputs, parameters and loads (``status`` says whether it was found)."""
+
+    structure: description.Structure
+    layout: nodal.Layout
+    model: Model
+    params: StructureParams
+    loads: jax.Array
+    inputs: jax.Array
+    z_ref: jax.Array
+    status: int
+    residual: float
+
+    @property
+    def x_ref(self) -> jax.Array:
+        return self.model.output(self.z_ref[: self.model.n_q], self.inputs, self.params)
+
+
+class StructureEquilibrium(NamedTuple):
+    """An equilibrium of a structure; every field keeps the batch shape.
+
+    nodes (..., N, 3); member_length, member_force (..., M) in member order, tension positive;
+    output (..., 3) the effector point; inputs (..., n_inputs); the rest as
+    :class:`~tensejax.Equilibrium` (``equilibrium`` holds the engine's result: q, lambda, ...).
+    """
+
+    nodes: jax.Array
+    member_length: jax.Array
+    member_force: jax.Array
+    output: jax.Array
+    inputs: jax.Array
+    residual: jax.Array
+    min_reduced_hessian_eig: jax.Array
+    stable: jax.Array
+    status: jax.Array
+    load_factor: jax.Array
+    equilibrium: Equilibrium
+
+
+def _scales(s: description.Structure) -> tuple[float, float]:
+    lengths = [np.linalg.norm(s.positions[m.j] - s.positions[m.i]) for m in s.members]
+    k = [m.stiffness for m in s.members if m.type == "spring" and not isinstance(m.stiffness, str)]
+    return float(np.mean(lengths)), float(np.mean(k)) if k else 1.0
+
+
+@partial(jax.jit, static_argnames=("model", "ell", "k", "opts"))
+def _relax(model, q0, u, params, loads, ell, k, opts):
+    return relax(model, q0, u, params, loads, ell=ell, k=k, opts=opts)
+
+
+def prepare(s, *, options: Options | None = None) -> Tensegrity:
+    """Build the nodal model of ``s`` (a :class:`~tensejax.structure.Structure`, a description dict
+    or a path to a JSON file) and find its reference equilibrium from the drawing."""
+    if not isinstance(s, description.Structure):
+        s = description.from_dict(s) if isinstance(s, dict) else description.load(s)
+    opts = options or Options()
+    lay = nodal.layout(s)
+    params, loads, u = nodal.params_of(s), jnp.asarray(s.loads, dtype=float), nodal.inputs_of(s)
+    ell, k = _scales(s)
+    r = _relax(nodal.model(lay), jnp.zeros(lay.n_q), u, params, loads, ell, k, opts)
+    q_ref = r.z[: lay.n_q]
+    return Tensegrity(
+        structure=s,
+        layout=lay,
+        model=nodal.model(lay, q_ref, u, params, loads),
+        params=params,
+        loads=loads,
+        inputs=u,
+        z_ref=r.z,
+        status=int(r.status),
+        residual=float(r.residual),
+    )
+
+
+def _inputs(t: Tensegrity, inputs) -> jax.Array:
+    """Inputs as an array (..., n_inputs) from None (the described ones), a dict name -> value(s) (the
+    others stay as described) or an array."""
+    names = t.structure.input_names
+    if inputs is None:
+        return t.inputs
+    if isinstance(inputs, dict):
+        unknown = set(inputs) - set(names)
+        if unknown:
+            raise ValueError(f"unknown input {sorted(unknown)[0]!r} (inputs: {', '.join(names) or 'none'})")
+        values = [jnp.asarray(inputs.get(n, t.inputs[k]), dtype=float) for k, n in enumerate(names)]
+        shape = jnp.broadcast_shapes(*(v.shape for v in values))
+        return jnp.stack([jnp.broadcast_to(v, shape) for v in values], axis=-1)
+    u = jnp.asarray(inputs, dtype=float)
+    if u.ndim == 0 or u.shape[-1] != len(names):
+        raise ValueError(f"inputs must have shape (..., {len(names)}) ({', '.join(names)}), got {u.shape}")
+    return u
+
+
+def node_loads(t: Tensegrity, loads) -> jax.Array:
+    """Node loads (..., N, 3) from None (the described ones), a dict node -> [fx, fy, fz] (replacing
+    the described loads) or an array."""
+    if loads is None:
+        return t.loads
+    if isinstance(loads, dict):
+        f = np.zeros_like(np.asarray(t.loads))
+        for name, v in loads.items():
+            f[t.structure.node(name)] = np.asarray(v, dtype=float)
+        return jnp.asarray(f)
+    f = jnp.asarray(loads, dtype=float)
+    if f.shape[-2:] != t.loads.shape:
+        raise ValueError(f"loads must have shape (..., {t.loads.shape[0]}, 3), got {f.shape}")
+    return f
+
+
+def _broadcast(t: Tensegrity, u, params, loads):
+    params = t.params if params is None else StructureParams(*(jnp.asarray(v, dtype=float) for v in params))
+    shape = jnp.broadcast_shapes(
+        u.shape[:-1],
+        loads.shape[:-2],
+        *(jnp.shape(a)[: jnp.ndim(a) - jnp.ndim(b)] for a, b in zip(params, t.params, strict=True)),
+    )
+    params = broadcast_leaves(params, shape, StructureParams(*(jnp.ndim(b) for b in t.params)))
+    return jnp.broadcast_to(u, shape + u.shape[-1:]), params, jnp.broadcast_to(loads, shape + loads.shape[-2:]), shape
+
+
+def _member_forces(t: Tensegrity, e: Equilibrium, params) -> jax.Array:
+    return nodal.member_forces(t.layout, e.q, e.lam, e.rho, params)
+
+
+@partial(jax.jit, static_argnames=("t", "opts", "chunk", "inverse", "node"))
+def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, node=None):
+    """One batched program: the equilibria, every member's force and, with ``node``, that node's
+    compliance (3 x 3, :func:`tensejax.stiffness.node_response`)."""
+    node_map = lambda q, u: nodal.positions(t.layout, q)[node]  # noqa: E731
+
+    def fn(target, p, f):
+        if inverse:
+            e = solve_inverse(t.model, target, p, f, opts, x_start=t.x_ref)
+        else:
+            e = solve_direct(t.model, target, p, f, opts, u_start=t.inputs)
+        c = None if node is None else node_response(t.model, node_map, e.q, e.lam, e.rho, p, f)
+        return e, _member_forces(t, e, p), c
+
+    return map_batched(fn, (target, params, loads), target.shape[:-1], chunk)
+
+
+def _result(t: Tensegrity, e: Equilibrium, forces) -> StructureEquilibrium:
+    lengths = jnp.vectorize(lambda x: nodal.member_lengths(t.layout, x), signature="(n,c)->(b)")(e.nodes)
+    return StructureEquilibrium(
+        nodes=e.nodes,
+        member_length=lengths,
+        member_force=forces,
+        output=e.x,
+        inputs=e.rho,
+        residual=e.residual,
+        min_reduced_hessian_eig=e.min_reduced_hessian_eig,
+        stable=e.stable,
+        status=e.status,
+        load_factor=e.load_factor,
+        equilibrium=e,
+    )
+
+
+def _options(options, criterion, tol) -> Options:
+    opts = (options or Options())._replace(
+        **{k: v for k, v in {"criterion": criterion, "tol": tol}.items() if v is not None}
+    )
+    if opts.criterion not in ("exact", "paper"):
+        raise ValueError(f"criterion must be 'exact' or 'paper', got {opts.criterion!r}")
+    return opts
+
+
+def _require_reference(t: Tensegrity) -> None:
+    if t.status != Status.CONVERGED:
+        raise ValueError(
+            f"structure {t.structure.name!r}: no stable equilibrium found from the drawing "
+            f"({Status(t.status).name.lower()}: {Status(t.status).message}); redraw it closer to one"
+        )
+
+
+def solve(
+    t: Tensegrity,
+    inputs=None,
+    *,
+    params: StructureParams | None = None,
+    loads=None,
+    criterion: str | None = None,
+    tol: float | None = None,
+    options: Options | None = None,
+    chunk: int = DEFAULT_CHUNK,
+    throw: bool = False,
+) -> StructureEquilibrium:
+    """The equilibria of structure ``t`` at ``inputs`` (..., n_inputs) or a dict name -> value(s),
+    under ``params`` (a :class:`StructureParams`, default the described ones) and node ``loads``
+    (..., N, 3) or a dict node -> force (default the described ones). Any leading batch shape;
+    a status per point. Differentiable (forward and reverse) in inputs, every params leaf and loads."""
+    _require_reference(t)
+    u, params, loads, _ = _broadcast(t, _inputs(t, inputs), params, node_loads(t, loads))
+    opts = _options(options, criterion, tol)
+    e, forces, _ = _batched(t, u, params, loads, opts, chunk, False)
+    return _finish(_result(t, e, forces), throw)
+
+
+def inverse(
+    t: Tensegrity,
+    x,
+    *,
+    params: StructureParams | None = None,
+    loads=None,
+    criterion: str | None = None,
+    tol: float | None = None,
+    options: Options | None = None,
+    chunk: int = DEFAULT_CHUNK,
+    throw: bool = False,
+) -> StructureEquilibrium:
+    """Inverse statics (Sec. 3.2, Eq. 16): the inputs and equilibria that put the output point at
+    ``x`` (..., 3), by continuation of the output along the straight path from the reference. Needs
+    as many inputs as output coordinates (3)."""
+    _require_reference(t)
+    if len(t.structure.inputs) != 3:
+        raise ValueError(
+            f"inverse statics needs 3 inputs (one per output coordinate), {t.structure.name!r} has {len(t.structure.inputs)}"
+        )
+    x = jnp.asarray(x, dtype=float)
+    if x.ndim == 0 or x.shape[-1] != 3:
+        raise ValueError(f"x must have shape (..., 3), got {x.shape}")
+    x, params, loads, _ = _broadcast(t, x, params, node_loads(t, loads))
+    e, forces, _ = _batched(t, x, params, loads, _options(options, criterion, tol), chunk, True)
+    return _finish(_result(t, e, forces), throw)
+
+
+class NodeCompliance(NamedTuple):
+    """Compliance of one node: ``compliance`` (..., 3, 3) = dx/df of the node under a force on it
+    (exact linearisation); ``status`` (...,) of the equilibrium (NaN compliance unless CONVERGED)."""
+
+    compliance: jax.Array
+    status: jax.Array
+    equilibrium: StructureEquilibrium
+
+
+def compliance(
+    t: Tensegrity,
+    node: str,
+    inputs=None,
+    *,
+    params=None,
+    loads=None,
+    options: Options | None = None,
+    chunk: int = DEFAULT_CHUNK,
+) -> NodeCompliance:
+    """Exact compliance at ``node`` of the equilibria at ``inputs`` (as :func:`solve`): the 3 x 3
+    block of G J^-1 [G^T; 0] (J the KKT matrix, G = dx_node/dq), as the 3-PUPS's (Sec. 3.4).
+    NaN where the equilibrium is not CONVERGED."""
+    _require_reference(t)
+    k = t.structure.node(node)
+    u, params, loads, _ = _broadcast(t, _inputs(t, inputs), params, node_loads(t, loads))
+    e, forces, c = _batched(t, u, params, loads, _options(options, None, None), chunk, False, k)
+    ok = (e.status == Status.CONVERGED)[..., None, None]
+    return NodeCompliance(jnp.where(ok, c, jnp.nan), e.status, _result(t, e, forces))
