@@ -1,0 +1,206 @@
+"""Self-stress states and mechanisms (equilibrium matrix, Maxwell-Calladine) against closed forms: the
+Kenner prism's twist and self-stress (Kenner 1976; Tibert & Pellegrino 2003), simple trusses, the
+equilibrium matrix as the Jacobian of the squared member lengths; the shipped Kenner and Snelson examples
+reach their classical equilibria."""
+
+import contextlib
+import io
+import json
+import math
+from importlib.resources import files
+
+import numpy as np
+import pytest
+
+from tensejax import Status, tensegrity
+from tensejax.cli.app import run
+from tensejax.mechanisms import nodal
+from tensejax.selfstress import selfstress
+from tensejax.structure import Builder, load
+
+EXAMPLES = files("tensejax") / "examples"
+PLANE = {"plane": [0.0, 0.0, 1.0]}
+
+
+def prism(n: int, twist: float, *, radius: float = 1.0, height: float = 1.0, bottom: bool = True, supports=None):
+    """Kenner's n-prism: bottom B_i on the unit circle at 2 pi i / n, top T_i at 2 pi i / n + twist with
+    ``radius`` and ``height``; members in the order bars B_i-T_i, top T_i-T_(i+1), (bottom B_i-B_(i+1)),
+    verticals B_(i+1)-T_i."""
+    b = Builder(f"prism {n}")
+    for i in range(n):
+        a = 2 * math.pi * i / n
+        b.node(f"B{i}", [math.cos(a), math.sin(a), 0.0], support=(supports or {}).get(f"B{i}"))
+    for i in range(n):
+        a = 2 * math.pi * i / n + twist
+        b.node(f"T{i}", [radius * math.cos(a), radius * math.sin(a), height])
+    for i in range(n):
+        b.bar(f"B{i}", f"T{i}")
+    for i in range(n):
+        b.cable(f"T{i}", f"T{(i + 1) % n}")
+    if bottom:
+        for i in range(n):
+            b.spring(f"B{i}", f"B{(i + 1) % n}", stiffness=1.0, tension_only=True)
+    for i in range(n):
+        b.cable(f"B{(i + 1) % n}", f"T{i}")
+    return b.output("T0").build()
+
+
+def kenner_state(n: int, radius: float = 1.0) -> np.ndarray:
+    """The closed-form self-stress (force densities) at twist pi/2 + pi/n, from the equilibrium of a top
+    and a bottom node: vertical = -bar, top = -bar / (2 R sin(pi/n)), bottom = -bar R / (2 sin(pi/n));
+    bars -1, scaled to a largest absolute value of 1."""
+    sn = math.sin(math.pi / n)
+    q = np.repeat([-1.0, 1 / (2 * radius * sn), radius / (2 * sn), 1.0], n)
+    return q / np.max(np.abs(q))
+
+
+def polygon(points, edges, supports=None):
+    b = Builder("truss")
+    for k, p in enumerate(points):
+        b.node(f"N{k}", [*p, 0.0], support=(supports or {}).get(k))
+    for i, j in edges:
+        b.bar(f"N{i}", f"N{j}")
+    return b.output("N0").build()
+
+
+SQUARE = [(0, 0), (1, 0), (1, 1), (0, 1)]
+SIDES = [(0, 1), (1, 2), (2, 3), (3, 0)]
+
+
+@pytest.mark.parametrize("n", [3, 4, 5, 6])
+def test_kenner_free_standing_self_stress(n):
+    r = selfstress(prism(n, math.pi / 2 + math.pi / n))
+    assert (r.self_stress_states, r.rigid_motions) == (1, 6)
+    assert r.mechanisms == 6 * n - r.rank - 6 == 2 * n - 5  # n = 3: exactly 1
+    np.testing.assert_allclose(r.states[0], kenner_state(n), atol=1e-12)
+    np.testing.assert_allclose(r.matrix @ r.states[0], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize(("n", "radius", "height"), [(3, 0.6, 1.7), (5, 1.4, 0.8)])
+def test_kenner_unequal_radii(n, radius, height):
+    r = selfstress(prism(n, math.pi / 2 + math.pi / n, radius=radius, height=height))
+    assert r.self_stress_states == 1
+    np.testing.assert_allclose(r.states[0], kenner_state(n, radius), atol=1e-12)
+
+
+@pytest.mark.parametrize("offset", [-10.0, 10.0, 30.0])
+def test_kenner3_other_twists(offset):
+    """Away from the classical twist the free-standing 3-prism is statically and kinematically
+    determinate: no self-stress, no mechanism (Maxwell: 3 j - b - 6 = 0 = s - m)."""
+    r = selfstress(prism(3, math.radians(150.0 + offset)))
+    assert (r.rank, r.self_stress_states, r.mechanisms, r.states.shape) == (12, 0, 0, (0, 12))
+    assert r.singular_values[-1] > 1e-2 * r.singular_values[0]
+
+
+def test_matrix_is_jacobian_of_squared_lengths():
+    """A^T = d(l^2 / 2)/du, u the free coordinates of the nodal model (line supports here), by central
+    differences (exact for a quadratic): the sign convention (x_i - x_j at node i) and the support bases."""
+    s = load(EXAMPLES / "pups3.json")
+    lay = nodal.layout(s)
+    ends = np.array([[m.i, m.j] for m in s.members])
+
+    def half_squares(u):
+        x = s.positions + (lay.T @ u).reshape(-1, 3)
+        return 0.5 * np.sum((x[ends[:, 1]] - x[ends[:, 0]]) ** 2, axis=1)
+
+    u = np.random.default_rng(0).normal(size=lay.n_q) * 0.1
+    jac = np.stack([(half_squares(u + e) - half_squares(u - e)) / 2 for e in np.eye(lay.n_q)], axis=1)
+    r = selfstress(s, s.positions + (lay.T @ u).reshape(-1, 3))
+    assert r.matrix.shape == (lay.n_q, len(s.members)) == (15, 15)
+    np.testing.assert_allclose(r.matrix, jac.T, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("points", "edges", "supports", "expected"),
+    [
+        # (rank, self-stress states, mechanisms, rigid motions)
+        ([(0, 0), (1, 0), (0.3, 0.8)], [(0, 1), (1, 2), (2, 0)], None, (3, 0, 0, 6)),
+        ([(0, 0), (1, 0), (0.3, 0.8)], [(0, 1), (1, 2), (2, 0)], {0: "fixed", 1: {"line": [1, 0, 0]}, 2: PLANE},
+         (3, 0, 0, 0)),
+        (SQUARE, SIDES, None, (4, 0, 2, 6)),  # in-plane shear and out-of-plane folding
+        (SQUARE, SIDES, dict.fromkeys(range(4), PLANE), (4, 0, 1, 3)),  # planar: shear only
+        (SQUARE, SIDES + [(0, 2), (1, 3)], None, (5, 1, 1, 6)),  # flat: the out-of-plane flex
+        (SQUARE, SIDES + [(0, 2), (1, 3)], dict.fromkeys(range(4), PLANE), (5, 1, 0, 3)),
+        ([(0, 0), (1, 0), (2, 0)], [(0, 1), (1, 2)], None, (2, 0, 2, 5)),  # collinear: 5 rigid motions
+        ([(0, 0), (1, 0), (0, 1)], [(0, 1), (1, 2)], dict.fromkeys(range(3), "fixed"), (0, 2, 0, 0)),
+    ],
+)  # fmt: skip
+def test_trusses(points, edges, supports, expected):
+    r = selfstress(polygon(points, edges, supports))
+    assert (r.rank, r.self_stress_states, r.mechanisms, r.rigid_motions) == expected
+
+
+def test_braced_square_state_and_sign():
+    """Sides and diagonals of a braced square: q_diagonal = -q_side (corner equilibrium). All bars: the
+    sign puts the bars in compression on balance (sum q < 0), i.e. the sides."""
+    r = selfstress(polygon(SQUARE, SIDES + [(0, 2), (1, 3)], dict.fromkeys(range(4), PLANE)))
+    np.testing.assert_allclose(r.states[0], [-1, -1, -1, -1, 1, 1], atol=1e-12)
+
+
+def test_several_states_span_the_null_space():
+    """Two members on the same diagonal: 2 states; any basis of null(A) is valid, so test the space."""
+    s = polygon(SQUARE, SIDES + [(0, 2), (1, 3), (0, 2)], dict.fromkeys(range(4), PLANE))
+    r = selfstress(s)
+    assert (r.self_stress_states, r.states.shape) == (2, (2, 7))
+    np.testing.assert_allclose(r.matrix @ r.states.T, 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.max(np.abs(r.states), axis=1), 1.0)
+    assert np.linalg.matrix_rank(r.states) == 2
+    for q in ([-1, -1, -1, -1, 1, 1, 0], [0, 0, 0, 0, 1, 0, -1]):  # braced square; the two diagonals
+        coef = np.linalg.lstsq(r.states.T, np.array(q, float), rcond=None)[0]
+        np.testing.assert_allclose(r.states.T @ coef, q, atol=1e-12)
+
+
+def test_positions_argument():
+    s = prism(3, math.radians(120.0))
+    x = prism(3, math.radians(150.0)).positions
+    assert selfstress(s).self_stress_states == 0
+    assert selfstress(s, x).self_stress_states == 1
+    with pytest.raises(ValueError, match="shape"):
+        selfstress(s, np.stack([x, x]))
+
+
+def _cli(args):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = run(args)
+    return code, out.getvalue(), err.getvalue()
+
+
+def test_cli_json(tmp_path):
+    path = tmp_path / "prism.json"
+    path.write_text(json.dumps(prism(3, math.radians(150.0)).to_dict()))
+    code, out, _ = _cli(["selfstress", "--structure", str(path), "--json"])
+    d = json.loads(out)
+    assert code == 0
+    assert (d["rank"], d["self_stress_states"], d["mechanisms"]) == (11, 1, 1)
+    np.testing.assert_allclose(d["states"], [kenner_state(3)], atol=1e-12)
+
+
+def test_cli_invalid_file(tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"nodes": {"A": [0, 0, 0]}, "members": [{"type": "bar", "nodes": ["A", "Z"]}]}))
+    code, out, err = _cli(["selfstress", "--structure", str(path)])
+    assert (code, out) == (2, "")
+    assert err.count("\n") == 1 and "unknown node 'Z'" in err
+
+
+def _twist(x: np.ndarray, n: int) -> np.ndarray:
+    """Angle from B_i to T_i about the axis through the top's centre (nodes B1..Bn, T1..Tn)."""
+    top = x[n:] - x[n:].mean(axis=0)
+    return (np.arctan2(top[:, 1], top[:, 0]) - np.arctan2(x[:n, 1], x[:n, 0])) % (2 * math.pi)
+
+
+@pytest.mark.parametrize("n", [3, 4, 5, 6])
+def test_kenner_examples_reach_kenner_twist(n):
+    """The shipped examples (drawn at 120 degrees) relax to the twist pi/2 + pi/n (one prepare each,
+    ~10 s of compile); there the equilibrium's force densities are the structure's one self-stress."""
+    t = tensegrity.prepare(EXAMPLES / f"kenner{n}.json")
+    assert t.status == Status.CONVERGED
+    q = t.z_ref[: t.layout.n_q]
+    x = np.asarray(nodal.positions(t.layout, q))
+    np.testing.assert_allclose(_twist(x, n), math.pi / 2 + math.pi / n, atol=1e-8)
+    force = np.asarray(nodal.member_forces(t.layout, q, t.z_ref[t.layout.n_q :], t.inputs, t.params))
+    density = force / np.asarray(nodal.member_lengths(t.layout, x))
+    r = selfstress(t.structure, x)
+    assert (r.self_stress_states, r.mechanisms) == (1, 1)
+    np.testing.assert_allclose(r.states[0], density / np.max(np.abs(density)), atol=1e-8)
