@@ -16,6 +16,8 @@ import math
 from collections.abc import Callable
 from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .batch import DEFAULT_CHUNK
@@ -53,8 +55,9 @@ def continuation_options(criterion: str, f_max: float, resolution: float, gravit
 class AllowableForces(NamedTuple):
     """The allowable set on a grid of directions (Fig. 5).
 
-    v1 (n1,), v2 (n2,): direction angles (Eq. 17), radians; max_force (n1, n2): the largest admissible
-    ||f_T|| / K, to within ``resolution`` below the limit; status (n1, n2): the
+    v1 (n1,), v2 (n2,): direction angles (Eq. 17), radians; max_force (..., n1, n2): the largest admissible
+    ||f_T|| / K, to within ``resolution`` below the limit (leading axes: the configurations of a batch);
+    status (..., n1, n2): the
     :class:`~tensejax.equilibrium.Status` that stopped it (``reason`` gives the strings).
     """
 
@@ -104,14 +107,16 @@ def _angles(values, name: str) -> np.ndarray:
 
 
 def _solve_all(rho, params, tripod, opts, chunk, progress):
-    """(status, load_factor) of the batched continuation for every row of ``tripod`` (N, 3), in equal
-    chunks (one compilation) so that ``progress(k)`` can be called as chunks finish."""
+    """(status, load_factor) of the batched continuation for rows ``rho`` (N, 3), ``tripod`` (N, 3), in
+    chunks of min(N, chunk) rows, the last one padded, so that one shape compiles whatever N is and
+    ``progress(k)`` can be called as chunks finish."""
     n = tripod.shape[0]
-    size = math.ceil(n / math.ceil(n / chunk))
-    padded = np.concatenate([tripod, np.zeros((-n % size, 3))])
+    size = min(n, chunk)
+    pad = lambda a: np.concatenate([a, np.repeat(a[-1:], -n % size, axis=0)])  # noqa: E731
+    rho, tripod = pad(rho), pad(tripod)
     status, t = [], []
-    for k in range(0, padded.shape[0], size):
-        e = solve(rho, params, tripod=padded[k : k + size], options=opts, chunk=size)
+    for k in range(0, tripod.shape[0], size):
+        e = solve(rho[k : k + size], params, tripod=tripod[k : k + size], options=opts, chunk=size)
         status.append(np.asarray(e.status))
         t.append(np.asarray(e.load_factor))
         if progress is not None:
@@ -122,6 +127,44 @@ def _solve_all(rho, params, tripod, opts, chunk, progress):
 def _rounds(f_max: float, resolution: float, gravity: bool) -> int:
     """Batched solves needed: one continuation without gravity, else one at f_max plus bisection."""
     return 1 + (math.ceil(math.log2(f_max / resolution)) if gravity else 0)
+
+
+def _gravity(params: Params) -> bool:
+    return float(params.m) * float(params.g) != 0.0
+
+
+def bracket(rho, d, params: Params, criterion: str, f_max: float, resolution: float, chunk: int, progress=None):
+    """The bracketing of :func:`allowable_forces` for independent rows: actuator lengths ``rho`` (N, 3)
+    and unit directions ``d`` (N, 3) of f_T. Returns (max_force (N,), status (N,)): the largest
+    ||f_T||/K verified admissible (the limit less than ``resolution`` above it) and the status that
+    stopped it. Every row must lie inside the workspace (:func:`in_workspace`)."""
+    K = float(params.K)
+    gravity = _gravity(params)
+    opts = continuation_options(criterion, f_max, resolution, gravity)
+    status, t = _solve_all(rho, params, f_max * K * d, opts, chunk, progress)
+    if not gravity:
+        return np.where(status == Status.CONVERGED, 1.0, t) * f_max, status
+    lo, hi = np.zeros(len(d)), np.full(len(d), f_max)
+    for _ in range(_rounds(f_max, resolution, gravity) - 1):
+        mid = 0.5 * (lo + hi)
+        s, _ = _solve_all(rho, params, (mid * K)[:, None] * d, opts, chunk, progress)
+        ok = s == Status.CONVERGED
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+        status = np.where(ok, status, s)  # the status at hi: the smallest magnitude seen to fail
+    return np.where(status == Status.CONVERGED, f_max, lo), status
+
+
+def in_workspace(rho, params: Params) -> np.ndarray:
+    """Whether each row of ``rho`` (N, 3) has an unloaded equilibrium (rho_i > 0, S1 > 0, Eq. 25)."""
+    return np.asarray(jax.vmap(warm_start, (0, None))(jnp.asarray(rho, dtype=float), params)[1])
+
+
+def validate_search(criterion: str, f_max: float, resolution: float) -> None:
+    """Raise ValueError for an unknown criterion or an unusable search range."""
+    if criterion not in ("exact", "paper"):
+        raise ValueError(f"criterion must be 'exact' or 'paper', got {criterion!r}")
+    if not (math.isfinite(f_max) and f_max > 0 and math.isfinite(resolution) and 0 < resolution < f_max):
+        raise ValueError(f"need 0 < resolution < f_max, both finite; got resolution={resolution}, f_max={f_max}")
 
 
 def allowable_forces(
@@ -140,58 +183,265 @@ def allowable_forces(
 ) -> AllowableForces:
     """The allowable set of tripod forces (Sec. 3.3) at actuator lengths ``rho`` on a grid of directions.
 
+    rho: (3,), or (..., 3) for many configurations in one batch (every configuration times every
+    direction is one row of the same batched solves); ``max_force`` and ``status`` then have shape
+    (..., n1, n2). One configuration outside the workspace raises ValueError; in a batch such a
+    configuration gets NaN and Status.OUTSIDE_WORKSPACE without disturbing the others.
     v1, v2: 1-D arrays of angles (Eq. 17; default :func:`default_grid` of ``n_v1`` x ``n_v2``).
     criterion: ``"exact"`` or ``"paper"`` for condition (3). f_max: largest ||f_T||/K searched.
     resolution: bracket width on ||f_T||/K; ``max_force`` is the largest magnitude verified admissible,
     the limit lies less than ``resolution`` above it. Gravity (``params.m > 0``) acts in full while f_T
-    is bisected. ``progress(k)`` is called after every k directions of every batched round
+    is bisected. ``progress(k)`` is called after every k rows of every batched round
     (``progress_total`` gives the total).
     """
     params = validate_params(params)
     rho = np.asarray(rho, dtype=float)
-    if rho.shape != (3,):
-        raise ValueError(f"rho must have 3 actuator lengths, got shape {rho.shape}")
-    if criterion not in ("exact", "paper"):
-        raise ValueError(f"criterion must be 'exact' or 'paper', got {criterion!r}")
-    if not (math.isfinite(f_max) and f_max > 0 and math.isfinite(resolution) and 0 < resolution < f_max):
-        raise ValueError(f"need 0 < resolution < f_max, both finite; got resolution={resolution}, f_max={f_max}")
+    if rho.ndim == 0 or rho.shape[-1] != 3:
+        raise ValueError(f"rho must have 3 actuator lengths (shape (..., 3)), got shape {rho.shape}")
+    validate_search(criterion, f_max, resolution)
     g1, g2 = default_grid(n_v1, n_v2)
     v1 = g1 if v1 is None else _angles(v1, "v1")
     v2 = g2 if v2 is None else _angles(v2, "v2")
-    shape = (v1.size, v2.size)
+    shape = rho.shape[:-1] + (v1.size, v2.size)
     d = direction(*np.meshgrid(v1, v2, indexing="ij")).reshape(-1, 3)
-    K = float(params.K)
-    if not bool(warm_start(rho, params)[1]):
+    configs = rho.reshape(-1, 3)
+    inside = in_workspace(configs, params)
+    if rho.ndim == 1 and not inside[0]:
         raise ValueError(f"rho={rho.tolist()} is outside the workspace (no unloaded equilibrium, Eq. 25)")
-
-    gravity = float(params.m) * float(params.g) != 0.0
-    opts = continuation_options(criterion, f_max, resolution, gravity)
-    if not gravity:
-        status, t = _solve_all(rho, params, f_max * K * d, opts, chunk, progress)
-        lo = np.where(status == Status.CONVERGED, 1.0, t) * f_max
-    else:
-        status, _ = _solve_all(rho, params, f_max * K * d, opts, chunk, progress)
-        lo, hi = np.zeros(len(d)), np.full(len(d), f_max)
-        for _ in range(_rounds(f_max, resolution, gravity) - 1):
-            mid = 0.5 * (lo + hi)
-            s, _ = _solve_all(rho, params, (mid * K)[:, None] * d, opts, chunk, progress)
-            ok = s == Status.CONVERGED
-            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-            status = np.where(ok, status, s)  # the status at hi: the smallest magnitude seen to fail
-        lo = np.where(status == Status.CONVERGED, f_max, lo)
+    inner = configs[inside]
+    rows = np.repeat(inner, len(d), axis=0), np.tile(d, (len(inner), 1))
+    lo = np.full((len(configs), len(d)), np.nan)
+    status = np.full((len(configs), len(d)), int(Status.OUTSIDE_WORKSPACE))
+    if len(inner):
+        found, why = bracket(*rows, params, criterion, f_max, resolution, chunk, progress)
+        lo[inside], status[inside] = found.reshape(-1, len(d)), why.reshape(-1, len(d))
     return AllowableForces(v1, v2, lo.reshape(shape), status.reshape(shape), criterion, resolution, f_max)
+
+
+DOWN = np.array([0.0, 0.0, -1.0])  #: straight down: the direction of a payload's weight
+POSE_CHUNK = 64  #: poses per inverse-statics call of :func:`pose_slice`
+
+
+class PoseSlice(NamedTuple):
+    """The grid x (n,), y (n,) of the slice z of the Cartesian workspace, index order [iy, ix] (as
+    ``numpy.meshgrid``): the inverse-static equilibrium at every pose (``equilibrium``, leading shape
+    (n, n)) and ``inside``, a converged stable equilibrium with every rho_i in [rho_min, rho_max] and an
+    unloaded equilibrium at that rho (the warm start every later solve needs)."""
+
+    x: np.ndarray
+    y: np.ndarray
+    z: float
+    equilibrium: object
+    inside: np.ndarray
+
+
+def pose_slice(
+    z: float,
+    n: int,
+    params: Params = Params(),
+    *,
+    forces=None,
+    tripod=None,
+    rho_min: float = 1.5,
+    rho_max: float = 3.0,
+    extent: float | None = None,
+) -> PoseSlice:
+    """Inverse statics (Sec. 3.2, ``tensejax.inverse``, gravity from ``params``, constant node ``forces``
+    and ``tripod`` force) at the centres of an n x n grid of cells over x, y in [-extent, extent] at
+    height z, ``POSE_CHUNK`` poses per call (one compiled shape whatever n). Default extent: the
+    half-width of the square about the Z axis that holds the unloaded slice (Sec. 4.6,
+    :func:`~tensejax.workspace.slice_grid`)."""
+    from .equilibrium import Status as S
+    from .statics import inverse
+    from .workspace import Range, slice_grid
+
+    if not (math.isfinite(z) and z > 0 and 0 < rho_min < rho_max and n >= 1):
+        raise ValueError(f"need z > 0, 0 < rho_min < rho_max and n >= 1, got z={z}, rho=[{rho_min}, {rho_max}], n={n}")
+    validate_params(params)
+    if extent is None:
+        X, Y, m = slice_grid(z, Range(float(params.L), rho_min, rho_max), 201)
+        extent = float(max(np.abs(X[m > 0]).max(), np.abs(Y[m > 0]).max())) if np.any(m > 0) else 0.0
+    if not extent > 0:
+        raise ValueError(f"the slice z={z} misses the workspace (rho in [{rho_min}, {rho_max}], L={params.L})")
+    xs = extent * ((2 * np.arange(n) + 1) / n - 1)
+    X, Y = np.meshgrid(xs, xs)
+    points = np.stack([X, Y, np.full_like(X, z)], axis=-1)
+    flat = points.reshape(-1, 3)
+    flat = np.concatenate([flat, np.repeat(flat[-1:], -len(flat) % POSE_CHUNK, axis=0)])
+    parts = [
+        inverse(flat[k : k + POSE_CHUNK], params, forces=forces, tripod=tripod) for k in range(0, len(flat), POSE_CHUNK)
+    ]
+    e = jax.tree.map(lambda *a: np.concatenate(a)[: n * n].reshape((n, n) + a[0].shape[1:]), *parts)
+    rho = np.asarray(e.rho)
+    ok = (np.asarray(e.status) == S.CONVERGED) & np.all((rho >= rho_min) & (rho <= rho_max), axis=-1)
+    ok &= in_workspace(np.where(ok[..., None], rho, 2.0).reshape(-1, 3), params).reshape(ok.shape)
+    return PoseSlice(xs, xs, float(z), e, ok)
+
+
+class ForceMap(NamedTuple):
+    """Allowable loads over the slice z of the Cartesian workspace (beyond the paper), index [iy, ix].
+
+    rho (n, n, 3): the inverse-static actuator lengths of each pose; inside (n, n); forces: the full
+    :class:`AllowableForces` per pose (max_force (n, n, n1, n2), NaN outside); payload (n, n): the
+    largest ||f_T||/K straight down (-Z), with payload_status; weakest (n, n): the smallest max_force
+    over the direction grid, at weakest_direction (n, n, 2) = (v1, v2). NaN outside the workspace.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    z: float
+    rho: np.ndarray
+    inside: np.ndarray
+    forces: AllowableForces
+    payload: np.ndarray
+    payload_status: np.ndarray
+    weakest: np.ndarray
+    weakest_direction: np.ndarray
+
+
+def force_map(
+    z: float,
+    n: int = 21,
+    params: Params = Params(),
+    *,
+    v1=None,
+    v2=None,
+    n_v1: int = 12,
+    n_v2: int = 6,
+    criterion: str = "exact",
+    f_max: float = 10.0,
+    resolution: float = 1e-4,
+    rho_min: float = 1.5,
+    rho_max: float = 3.0,
+    extent: float | None = None,
+    chunk: int = DEFAULT_CHUNK,
+    progress: Callable[[int], None] | None = None,
+) -> ForceMap:
+    """The allowable set of tripod forces (Sec. 3.3) at every pose of a Cartesian slice (the paper's
+    conclusion asks for it: "the set of allowable forces is configuration dependent"): the poses by
+    :func:`pose_slice`, then one batched :func:`bracket` over every pose times every direction of the
+    (v1, v2) grid plus straight down, exactly as :func:`allowable_forces` at each pose's rho."""
+    validate_search(criterion, f_max, resolution)
+    g1, g2 = default_grid(n_v1, n_v2)
+    v1 = g1 if v1 is None else _angles(v1, "v1")
+    v2 = g2 if v2 is None else _angles(v2, "v2")
+    poses = pose_slice(z, n, params, rho_min=rho_min, rho_max=rho_max, extent=extent)
+    shape = poses.inside.shape
+    rho = np.where(poses.inside[..., None], np.asarray(poses.equilibrium.rho), np.nan)
+    d = direction(*np.meshgrid(v1, v2, indexing="ij")).reshape(-1, 3)
+    inner = rho[poses.inside]
+    k, m = len(inner), len(d)
+    rows = (
+        np.concatenate([np.repeat(inner, m, axis=0), inner]),
+        np.concatenate([np.tile(d, (k, 1)), np.tile(DOWN, (k, 1))]),
+    )
+    found, why = bracket(*rows, params, criterion, f_max, resolution, chunk, progress) if k else (np.zeros(0),) * 2
+    full = np.full(shape + (m,), np.nan)
+    status = np.full(shape + (m,), int(Status.OUTSIDE_WORKSPACE))
+    full[poses.inside], status[poses.inside] = found[: k * m].reshape(k, m), why[: k * m].reshape(k, m)
+    payload, payload_status = np.full(shape, np.nan), np.full(shape, int(Status.OUTSIDE_WORKSPACE))
+    payload[poses.inside], payload_status[poses.inside] = found[k * m :], why[k * m :]
+    grid = shape + (len(v1), len(v2))
+    forces = AllowableForces(v1, v2, full.reshape(grid), status.reshape(grid), criterion, resolution, f_max)
+    at = np.argmin(np.where(np.isnan(full), np.inf, full), axis=-1)
+    weakest = np.where(poses.inside, np.take_along_axis(full, at[..., None], -1)[..., 0], np.nan)
+    i1, i2 = np.unravel_index(at, (len(v1), len(v2)))
+    angles = np.where(poses.inside[..., None], np.stack([v1[i1], v2[i2]], axis=-1), np.nan)
+    return ForceMap(poses.x, poses.y, poses.z, rho, poses.inside, forces, payload, payload_status, weakest, angles)
+
+
+def map_progress_total(n: int, n_directions: int, params: Params = Params(), f_max: float = 10.0, resolution=1e-4):
+    """An upper bound of the rows :func:`force_map` reports through ``progress`` (every pose inside)."""
+    return progress_total(n * n * (n_directions + 1), params, f_max, resolution)
+
+
+# --- the limit as a differentiable function of the parameters -------------------------------------
+
+#: limiting conditions whose crossing is a smooth scalar equation (a jump is a discontinuity)
+SMOOTH_LIMITS = (Status.CABLE_SLACK, Status.ACTUATOR_IN_TENSION, Status.UNSTABLE, Status.FOLD)
+
+
+def _limit_condition(reason: int, z, rho, params, loads, index):
+    """The scalar that crosses zero at the limit: the slackening cable's multiplier, the actuator force
+    going into tension, the smallest reduced-Hessian eigenvalue (loss of stability) or, at a fold, the
+    determinant of the reduced Hessian (the KKT matrix turns singular there)."""
+    from .equilibrium import actuator_force, eigvalsh, lagrangian, reduced_hessian
+    from .mechanisms.pups3 import MODEL
+
+    q, lam = z[:9], z[9:]
+    if reason == Status.CABLE_SLACK:
+        return lam[index]
+    if reason == Status.ACTUATOR_IN_TENSION:
+        return actuator_force(MODEL, q, lam, rho, params, loads)[index]
+    H = jax.hessian(lagrangian, argnums=1)(MODEL, q, lam, rho, params, loads)
+    w = eigvalsh(reduced_hessian(H, jax.jacfwd(MODEL.constraints)(q, rho, params)))
+    return w[0] if reason == Status.UNSTABLE else jnp.prod(w)
+
+
+def limit_load(
+    rho, params: Params, d, *, reason: int, guess: float, criterion: str = "exact", steps: int = 12
+) -> jax.Array:
+    """The limit ||f_T||/K in the unit direction ``d`` at actuator lengths ``rho``, as the root of the
+    extended system [F(z; f K d) = 0 (Eq. 14); g(z; f) = 0] in (z, f), g the condition of ``reason``
+    (one of ``SMOOTH_LIMITS``: what :func:`allowable_forces` reported there). Newton (``steps``
+    iterations) from the equilibrium at ``guess`` (the bracketed magnitude, reached by load continuation
+    under ``criterion``), wrapped in
+    ``jax.lax.custom_root``: differentiable in rho, every Params leaf and d, forward and reverse, by the
+    implicit function theorem. Where the limit is a jump the magnitude is not a smooth function of the
+    parameters, and this function refuses it (ValueError)."""
+    from .equilibrium import Options, kkt_residual, linear_solve, solve_direct
+    from .mechanisms.pups3 import MODEL, Loads
+
+    if int(reason) not in [int(r) for r in SMOOTH_LIMITS]:
+        raise ValueError(f"the limit {Status(int(reason)).name.lower()} is not a smooth root: not differentiable")
+    reason = int(reason)
+    rho, d = jnp.asarray(rho, dtype=float), jnp.asarray(d, dtype=float)
+    params = Params(*(jnp.asarray(v, dtype=float) for v in params))
+    stop = jax.lax.stop_gradient
+    loads = lambda f, p, d: Loads(jnp.zeros((3, 3)), f * p.K * d)  # noqa: E731
+    opts = Options(criterion=criterion, max_correction=MAX_CORRECTION)
+    e = solve_direct(MODEL, stop(rho), stop(params), loads(guess, stop(params), stop(d)), opts)
+    z0 = jnp.concatenate([e.q, e.lam])
+    index = jnp.argmin(e.lam if reason == Status.CABLE_SLACK else e.actuator_force)
+
+    def residual(w, rho, params, d):
+        z, f = w[:12], w[12]
+        F = kkt_residual(MODEL, False, z, (rho, params, loads(f, params, d)))
+        return jnp.append(F, _limit_condition(reason, z, rho, params, loads(f, params, d), index))
+
+    def newton(fun, w):
+        step = lambda _, w: w - linear_solve(jax.jacfwd(fun)(w), fun(w))  # noqa: E731
+        return jax.lax.fori_loop(0, steps, step, w)
+
+    def tangent_solve(g, y):
+        return linear_solve(jax.jacfwd(g)(y), y)
+
+    w = jax.lax.custom_root(lambda w: residual(w, rho, params, d), jnp.append(z0, guess), newton, tangent_solve)
+    return w[12]
 
 
 def progress_total(n_directions: int, params: Params = Params(), f_max: float = 10.0, resolution: float = 1e-4):
     """How many direction-solves :func:`allowable_forces` reports through ``progress``."""
-    return n_directions * _rounds(f_max, resolution, float(params.m) * float(params.g) != 0.0)
+    return n_directions * _rounds(f_max, resolution, _gravity(params))
 
 
 __all__ = [
+    "DOWN",
     "MAX_CORRECTION",
+    "POSE_CHUNK",
     "REASONS",
+    "SMOOTH_LIMITS",
     "AllowableForces",
+    "ForceMap",
+    "PoseSlice",
     "allowable_forces",
+    "bracket",
+    "force_map",
+    "in_workspace",
+    "limit_load",
+    "map_progress_total",
+    "pose_slice",
+    "validate_search",
     "continuation_options",
     "default_grid",
     "direction",

@@ -157,6 +157,74 @@ def allowable_forces_criteria(exact, paper):
     return fig
 
 
+def force_map(fmap):
+    """Allowable loads over a slice of the Cartesian workspace (a :class:`tensejax.loads.ForceMap`):
+    (a) the largest payload straight down and (b) the weakest direction's magnitude, with arrows of its
+    horizontal part; forces normalised by K, poses outside the workspace blank."""
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
+    panels = ((fmap.payload, "(a) largest payload straight down"), (fmap.weakest, "(b) weakest direction"))
+    for ax, (value, name) in zip(axes, panels, strict=True):
+        mesh = ax.pcolormesh(fmap.x, fmap.y, value, shading="nearest", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label="$\\|f_T\\|$ / K")
+        ax.set(xlabel="x", ylabel="y", aspect="equal", title=name)
+    v1, v2 = fmap.weakest_direction[..., 0], fmap.weakest_direction[..., 1]
+    X, Y = np.meshgrid(fmap.x, fmap.y)
+    axes[1].quiver(X, Y, np.cos(v1) * np.cos(v2), np.sin(v1) * np.cos(v2), color="w", scale=25, width=0.004)
+    n1, n2 = fmap.forces.max_force.shape[-2:]
+    fig.suptitle(f"Allowable tripod forces over the slice z = {fmap.z:g} (criterion {fmap.forces.criterion}; "
+                 f"{n1} x {n2} directions; normalised by K)")  # fmt: skip
+    return fig
+
+
+# --- small vibrations (beyond the paper) ----------------------------------------------------------
+
+
+def mode_shapes(modes, L: float = 0.5**0.5, amplitude: float = 0.15):
+    """Every mode of a single-configuration :class:`tensejax.vibrations.Modes` in 3D: the equilibrium
+    (grey) and the mechanism displaced by +-``amplitude`` along the mode (largest q component; blue, red):
+    actuators A_iC_i (thick), cables C_iC_{i+1}, tripod struts to the apex."""
+    import numpy as np
+
+    from .vibrations import mode_nodes
+
+    e = modes.equilibrium
+    f = np.asarray(modes.frequencies_hz)
+    fig = plt.figure(figsize=(15, 9), constrained_layout=True)
+    for k in range(len(f)):
+        ax = fig.add_subplot(2, (len(f) + 1) // 2, k + 1, projection="3d")
+        shapes = mode_nodes(e.q, e.rho, np.asarray(modes.modes)[k], L, amplitude)
+        for key, colour, lw in (("0", "0.6", 1.0), ("+", "tab:blue", 1.6), ("-", "tab:red", 1.6)):
+            a, c, t = shapes[key]["A"], shapes[key]["C"], shapes[key]["T"]
+            for i in range(3):
+                ax.plot(*np.stack([a[i], c[i]]).T, color=colour, lw=2.5 * lw)
+                ax.plot(*np.stack([c[i], c[(i + 1) % 3]]).T, color=colour, lw=lw)
+                ax.plot(*np.stack([c[i], t]).T, color=colour, lw=0.6 * lw, ls=":")
+            ax.plot(*np.vstack([a, a[:1]]).T, color=colour, lw=0.6 * lw, ls="--")
+        ax.set(xlabel="x", ylabel="y", zlabel="z", title=f"mode {k + 1}: {f[k]:.4g} Hz")
+        ax.set_box_aspect((1, 1, 1))
+    fig.suptitle(f"Mode shapes about the equilibrium at rho = {np.round(np.asarray(e.rho), 4).tolist()} "
+                 f"(grey; blue and red: +- {amplitude:g} along each mode)")  # fmt: skip
+    return fig
+
+
+def frequency_map(fmap, modes: tuple = (0, -1)):
+    """Natural frequencies over a slice of the Cartesian workspace (a
+    :class:`tensejax.vibrations.FrequencyMap`): one panel per mode index in ``modes`` (default the
+    lowest and the highest), poses outside the workspace blank."""
+    import numpy as np
+
+    f = fmap.frequencies_hz
+    fig, axes = plt.subplots(1, len(modes), figsize=(6 * len(modes), 4.8), constrained_layout=True, squeeze=False)
+    for ax, k in zip(axes[0], modes, strict=True):
+        mesh = ax.pcolormesh(fmap.x, fmap.y, f[..., k], shading="nearest", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label="frequency (Hz)")
+        ax.set(xlabel="x", ylabel="y", aspect="equal", title=f"mode {np.arange(f.shape[-1])[k] + 1} of {f.shape[-1]}")
+    fig.suptitle(f"Natural frequencies over the slice z = {fmap.z:g}")
+    return fig
+
+
 # --- workspaces and stability (Secs. 4.5, 4.6, 4.8) -----------------------------------------------
 
 
