@@ -1,0 +1,69 @@
+"""``tensejax sweep``: a streamed, resumable sweep of the direct problem over an actuator grid."""
+
+from __future__ import annotations
+
+from .common import InvalidInput, add_params, loads_from, params_from, positive_float, print_json
+
+
+def _cmd_sweep(args) -> int:
+    from .. import sweep
+    from ..progress import Progress
+
+    if args.n < 1 or args.chunk < 1:
+        raise InvalidInput("--n and --chunk must be >= 1")
+    if args.rho_min > args.rho_max:
+        raise InvalidInput(f"need --rho-min <= --rho-max, got {args.rho_min} > {args.rho_max}")
+    explicit = [args.coordinator, args.num_processes, args.process_id]
+    if any(v is not None for v in explicit):
+        if any(v is None for v in explicit) or not 0 <= args.process_id < args.num_processes:
+            raise InvalidInput("--coordinator, --num-processes N and --process-id I (0 <= I < N) go together")
+    rank, size = sweep.initialize(args.coordinator, args.num_processes, args.process_id)
+    forces, tripod = loads_from(args)
+    solver = sweep.pups3(params_from(args), forces=forces, tripod=tripod, criterion=args.criterion)
+    grid = sweep.actuator_grid(args.rho_min, args.rho_max, args.n)
+    chunk = min(args.chunk, grid.size)
+    share = len(range(rank, sweep.chunk_count(grid.size, chunk), size))
+    with Progress(f"sweep {rank + 1}/{size}" if size > 1 else "sweep", share) as bar:
+        d = sweep.sweep(args.out, grid, solver, chunk=chunk, resume=args.resume, progress=bar.update)
+    if args.json:
+        print_json(d)
+    else:
+        who = f"process {rank + 1} of {size}: " if size > 1 else ""
+        print(
+            f"{who}{d['points']} points in {d['chunks']} chunks of {d['chunk']}: {d['written']} written "
+            f"({d['redone']} redone), {d['skipped']} verified and skipped, {d['seconds']:.1f} s, into {d['out']}"
+        )
+        print("statuses: " + ", ".join(f"{k} {v}" for k, v in d["statuses"].items()))
+    return 0
+
+
+def add_sweep(sub) -> None:
+    p = sub.add_parser(
+        "sweep",
+        help="streamed, resumable direct problem over an actuator grid, written to disk chunk by chunk",
+        description="Solve the direct problem (Sec. 3.1, as `tensejax solve`) at every point of the n^3 grid of "
+        "[rho-min, rho-max]^3 (index order rho1, rho2, rho3), --chunk points at a time, each chunk's results "
+        "(every field of the equilibrium, statuses included) written to --out as it goes, with a manifest of "
+        "SHA-256 checksums; memory does not grow with the grid. --resume continues a killed sweep (verified "
+        "chunks kept, missing, half-written or corrupted ones recomputed); a folder holding a sweep of another "
+        "grid, parameters or chunk size is refused. Under srun (SLURM), or with --coordinator, --num-processes "
+        "and --process-id, the N processes share the chunks (jax.distributed). Read the results with "
+        "tensejax.sweep.load(DIR). JSON keys: out, points, chunk, chunks, written, skipped, redone, complete, "
+        "statuses, seconds, process_index, process_count. Exit 0; 2 on invalid input or a refused folder.",
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created; shared by all processes)")
+    p.add_argument("--resume", action="store_true", help="continue the sweep already in --out")
+    p.add_argument("--rho-min", type=positive_float, default=1.5, help="shortest actuator length (default 1.5)")
+    p.add_argument("--rho-max", type=positive_float, default=3.0, help="longest actuator length (default 3)")
+    p.add_argument("--n", type=int, default=40, help="grid points per actuator (default 40: 64000 points)")
+    p.add_argument("--chunk", type=int, default=4096, help="points per chunk file (default 4096)")
+    add_params(p)
+    p.add_argument(
+        "--criterion", choices=["exact", "paper"], default="exact", help="stability criterion (default exact)"
+    )
+    g = p.add_argument_group("multi-process runs (jax.distributed; SLURM's srun is detected without them)")
+    g.add_argument("--coordinator", metavar="HOST:PORT", help="address of process 0's coordinator")
+    g.add_argument("--num-processes", type=int, metavar="N", help="number of processes")
+    g.add_argument("--process-id", type=int, metavar="I", help="this process's index, 0 .. N-1")
+    p.add_argument("--json", action="store_true", help="print one JSON object (the summary)")
+    p.set_defaults(run=_cmd_sweep)

@@ -1,0 +1,468 @@
+"""Streaming sweeps: a grid of any size solved chunk by chunk into a folder, resumable, split over processes.
+
+A sweep writes one ``.npz`` file per chunk of the grid (every field of the result, statuses included)
+as it goes, so that peak memory depends on the chunk size and not on the grid size; a manifest records
+the grid, the solver's configuration (parameters, loads, options), the chunk size and the chunks that
+are complete with their SHA-256. A killed sweep resumes from the verified chunks; a half-written or
+corrupted chunk is detected and recomputed; a folder holding a different sweep is refused.
+
+Run as N processes (``jax.distributed``, see :func:`initialize`), process i solves the chunks
+i, i + N, i + 2N, ... on its local devices and writes them into the same (shared) folder: no collective
+operation is involved, every point is computed by the same per-point program, so the results equal a
+single-process run's. Layout of the folder (``docs/scale.md``)::
+
+    manifest.json         identity + {"complete": {chunk: sha256}} once a run has finished
+    journal-<p>.jsonl     chunks completed by process p during a run (merged into the manifest at its end)
+    chunk-000000.npz ...  the results of points [k C, (k + 1) C) in C order of the grid
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import json
+import math
+import os
+import shutil
+import time
+from collections.abc import Callable, Iterable
+from functools import partial
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+
+FORMAT = "tensejax-sweep/1"
+DEFAULT_CHUNK = 4096  # points per chunk file (about 1.5 MB of 3-PUPS results)
+_BARRIER_MS = 7 * 24 * 3600 * 1000  # processes wait for each other at most a week (a dead one fails it sooner)
+_calls = 0  # sweeps started by this process: names the coordination keys of each (SPMD: same order everywhere)
+
+
+class Grid(NamedTuple):
+    """A regular grid: the Cartesian product of ``axes``, each ``(start, stop, num)`` as in
+    ``np.linspace``; point k is ``unravel_index(k, shape)`` (C order, the last axis fastest)."""
+
+    axes: tuple[tuple[float, float, int], ...]
+    names: tuple[str, ...] = ()
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(n for _, _, n in self.axes)
+
+    @property
+    def size(self) -> int:
+        return math.prod(self.shape)
+
+    def points(self, start: int, stop: int) -> np.ndarray:
+        """The points ``start <= k < stop`` as a (stop - start, len(axes)) float64 array, generated from
+        the description alone (nothing of size ``self.size`` is ever built)."""
+        index = np.unravel_index(np.arange(start, stop), self.shape)
+        return np.stack([np.linspace(a, b, n)[i] for (a, b, n), i in zip(self.axes, index, strict=True)], axis=-1)
+
+    def to_json(self) -> dict:
+        return {"axes": [list(a) for a in self.axes], "names": list(self.names), "shape": list(self.shape)}
+
+
+def grid(axes: Iterable, names: Iterable[str] = ()) -> Grid:
+    """A validated :class:`Grid` (ValueError on an empty axis, a non-integer count or a non-finite bound)."""
+    out = []
+    for i, axis in enumerate(axes):
+        try:
+            a, b, n = axis
+        except (TypeError, ValueError):
+            raise ValueError(f"grid axis {i} must be (start, stop, num), got {axis!r}") from None
+        if not (isinstance(n, (int, np.integer)) and n >= 1):
+            raise ValueError(f"grid axis {i}: num must be an integer >= 1, got {n!r}")
+        if not (math.isfinite(a) and math.isfinite(b)):
+            raise ValueError(f"grid axis {i}: start and stop must be finite, got {a}, {b}")
+        out.append((float(a), float(b), int(n)))
+    names = tuple(names)
+    if not out or (names and len(names) != len(out)):
+        raise ValueError(f"a grid needs at least one axis and one name per axis, got {len(out)} axes, names {names}")
+    return Grid(tuple(out), names)
+
+
+def actuator_grid(rho_min: float = 1.5, rho_max: float = 3.0, n: int = 40) -> Grid:
+    """The n^3 grid of the actuator cube [rho_min, rho_max]^3 (index order rho1, rho2, rho3), the
+    grid of ``tensejax.workspace.actuator_grid``; default: the paper's actuator range (Sec. 4.5)."""
+    if not 0 < rho_min <= rho_max:
+        raise ValueError(f"need 0 < rho_min <= rho_max, got rho_min={rho_min}, rho_max={rho_max}")
+    return grid([(rho_min, rho_max, n)] * 3, ("rho1", "rho2", "rho3"))
+
+
+class ChunkSolver(NamedTuple):
+    """What a sweep needs of a front end: ``solve(points)`` maps a (c, d) float64 array of grid points
+    to a pytree whose every leaf has leading axis c (solved on ``jax.local_devices()``), and ``config``
+    (JSON) is everything else that determines the results: a sweep resumes only with the same one."""
+
+    solve: Callable[[np.ndarray], Any]
+    config: dict
+
+
+@partial(jax.jit, static_argnames=("opts",))
+def _solve_local(rho, params, loads, opts):
+    from .batch import DEFAULT_CHUNK as VMAP_CHUNK
+    from .batch import map_batched
+    from .equilibrium import solve_direct
+    from .mechanisms.pups3 import MODEL
+
+    fn = lambda r, p, l: solve_direct(MODEL, r, p, l, opts)  # noqa: E731
+    # this process's devices only: under jax.distributed, jax.devices() lists every process's devices
+    return map_batched(fn, (rho, params, loads), rho.shape[:-1], VMAP_CHUNK, devices=jax.local_devices())
+
+
+def pups3(params=None, *, forces=None, tripod=None, options=None, criterion: str | None = None) -> ChunkSolver:
+    """The 3-PUPS direct problem (``tensejax.solve``, Sec. 3.1) at every point (rho1, rho2, rho3) of a grid,
+    with the same parameters, loads (forces (3, 3) on C1..C3, tripod (3,)) and options everywhere."""
+    from . import statics
+    from .mechanisms.pups3 import Params
+
+    params = statics.validate_params(Params() if params is None else params)
+    forces = np.zeros((3, 3)) if forces is None else np.asarray(forces, dtype=float)
+    tripod = np.zeros(3) if tripod is None else np.asarray(tripod, dtype=float)
+    if forces.shape != (3, 3) or tripod.shape != (3,) or not np.all(np.isfinite(np.r_[forces.ravel(), tripod])):
+        raise ValueError(f"a sweep takes finite forces (3, 3) and tripod (3,), got {forces.shape} and {tripod.shape}")
+    opts = statics._options(options, criterion=criterion)
+
+    def solve(points: np.ndarray):
+        rho, p, loads, _ = statics._prepare(points, "rho", params, forces, tripod)
+        return _solve_local(rho, p, loads, opts)
+
+    config = {
+        "solver": "tensejax.solve (3-PUPS direct problem)",
+        "params": {k: float(v) for k, v in params._asdict().items()},
+        "forces": forces.tolist(),
+        "tripod": tripod.tolist(),
+        "options": opts._asdict(),
+    }
+    return ChunkSolver(solve, config)
+
+
+def initialize(coordinator_address: str | None = None, num_processes: int | None = None,
+               process_id: int | None = None) -> tuple[int, int]:  # fmt: skip
+    """Join a multi-process run (``jax.distributed.initialize``) when there is one; call it before any
+    other jax work. Explicit arguments win, then ``JAX_COORDINATOR_ADDRESS``, ``JAX_NUM_PROCESSES``,
+    ``JAX_PROCESS_ID``, then a SLURM step of several tasks (``srun``: JAX reads SLURM_* itself). Without
+    any of these, nothing happens (one process). Returns (jax.process_index(), jax.process_count())."""
+    env = os.environ
+    coordinator_address = coordinator_address or env.get("JAX_COORDINATOR_ADDRESS")
+    if num_processes is None and env.get("JAX_NUM_PROCESSES"):
+        num_processes = int(env["JAX_NUM_PROCESSES"])
+    if process_id is None and env.get("JAX_PROCESS_ID"):
+        process_id = int(env["JAX_PROCESS_ID"])
+    slurm = "SLURM_STEP_NODELIST" in env and int(env.get("SLURM_NTASKS", "1")) > 1
+    if not jax.distributed.is_initialized() and (coordinator_address or slurm):
+        jax.distributed.initialize(coordinator_address, num_processes, process_id)
+    return jax.process_index(), jax.process_count()
+
+
+# --- the folder --------------------------------------------------------------------------------------
+
+
+def chunk_count(size: int, chunk: int) -> int:
+    return -(-size // chunk)
+
+
+def _chunk_path(out: Path, k: int) -> Path:
+    return out / f"chunk-{k:06d}.npz"
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _write_atomic(path: Path, data: bytes, exclusive: bool = False) -> bool:
+    """Write ``data`` to a temporary name beside ``path``, fsync, then rename it to ``path`` (replacing it,
+    or with ``exclusive`` only if ``path`` does not exist: returns False then). A reader sees the old file
+    or the whole new one, never a part."""
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    try:
+        if exclusive:
+            try:
+                os.link(tmp, path)
+            except FileExistsError:
+                return False
+        else:
+            os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    _fsync_dir(path.parent)
+    return True
+
+
+def _json(obj) -> str:
+    return json.dumps(obj, indent=1, sort_keys=True, allow_nan=False)
+
+
+def _read_manifest(out: Path) -> dict | None:
+    try:
+        return json.loads((out / "manifest.json").read_text())
+    except FileNotFoundError:
+        return None
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{out}/manifest.json is not a tensejax sweep manifest ({err})") from None
+
+
+def _identity(manifest: dict) -> dict:
+    return {k: manifest.get(k) for k in ("format", "grid", "config", "chunk", "chunks")}
+
+
+def _recorded(out: Path, manifest: dict) -> dict[int, set[str]]:
+    """Chunk -> the checksums recorded for it: the manifest's, then every process's journal (a line cut
+    short by a kill is skipped: that chunk is simply not recorded)."""
+    rec: dict[int, set[str]] = {int(k): {v} for k, v in manifest.get("complete", {}).items()}
+    for journal in sorted(out.glob("journal-*.jsonl")):
+        for line in journal.read_text().splitlines():
+            try:
+                entry = json.loads(line)
+                rec.setdefault(int(entry["chunk"]), set()).add(str(entry["sha256"]))
+            except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+                continue
+    return rec
+
+
+def _read_chunk(out: Path, k: int, checksums: set[str] | None) -> dict[str, np.ndarray] | None:
+    """Chunk k's arrays, or None if its file is missing or its SHA-256 is not one recorded for it."""
+    try:
+        data = _chunk_path(out, k).read_bytes()
+    except FileNotFoundError:
+        return None
+    if checksums is not None and hashlib.sha256(data).hexdigest() not in checksums:
+        return None
+    with np.load(io.BytesIO(data)) as z:
+        return {name: z[name] for name in z.files}
+
+
+def _named_leaves(tree) -> dict[str, np.ndarray]:
+    """Every leaf of a result pytree by its path (``x``, ``nodes.A``, ``status``), as a NumPy array."""
+
+    def name(key) -> str:
+        return str(getattr(key, "name", getattr(key, "key", getattr(key, "idx", key))))
+
+    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+    return {".".join(name(k) for k in path): np.asarray(leaf) for path, leaf in leaves}
+
+
+def _open(out: Path, manifest: dict, resume: bool) -> str | None:
+    """Create the folder and its manifest, or check the one there: the error message, or None if the
+    sweep may run."""
+    out.mkdir(parents=True, exist_ok=True)
+    if _write_atomic(out / "manifest.json", _json(manifest).encode(), exclusive=True):
+        return None
+    there = _read_manifest(out)
+    if there is None:  # removed meanwhile
+        return f"{out}: manifest.json disappeared while the sweep started; run it again"
+    if _identity(there) != _identity(manifest):
+        differ = [k for k in ("grid", "config", "chunk", "format") if there.get(k) != manifest.get(k)]
+        return (
+            f"{out} holds a different sweep ({', '.join(differ)} differ); "
+            "choose another --out folder or remove that one"
+        )
+    if not resume:
+        done = len(_recorded(out, there))
+        return (
+            f"{out} already holds this sweep ({done} of {manifest['chunks']} chunks complete); "
+            "pass --resume (resume=True) to continue it, or choose another folder"
+        )
+    return None
+
+
+def _coordinate(out: Path, manifest: dict, resume: bool) -> None:
+    """Process 0 opens the folder and tells the others (through the jax.distributed coordination
+    service, no collective); every process raises the same ValueError if the sweep may not run."""
+    global _calls
+    _calls += 1
+    if jax.process_count() == 1:
+        error = _open(out, manifest, resume)
+    else:
+        from jax._src.distributed import global_state
+
+        key = f"tensejax/sweep/{_calls}/open"
+        if jax.process_index() == 0:
+            error = _open(out, manifest, resume)
+            global_state.client.key_value_set(key, error or "")
+        else:
+            error = global_state.client.blocking_key_value_get(key, _BARRIER_MS) or None
+            if error is None and _read_manifest(out) is None:
+                error = f"{out} is not visible from process {jax.process_index()}: --out must be a shared folder"
+    if error:
+        raise ValueError(error)
+
+
+def _barrier(name: str) -> None:
+    if jax.process_count() > 1:
+        from jax._src.distributed import global_state
+
+        global_state.client.wait_at_barrier(f"tensejax/sweep/{_calls}/{name}", _BARRIER_MS)
+
+
+def _consolidate(out: Path, manifest: dict) -> int:
+    """Merge the journals into the manifest (one checksum per chunk: the file's, where several were
+    recorded) and remove them; returns the number of complete chunks. Run when no process writes."""
+    rec = _recorded(out, _read_manifest(out) or manifest)
+    complete = {}
+    for k, sums in sorted(rec.items()):
+        if len(sums) > 1:
+            try:
+                sums = {hashlib.sha256(_chunk_path(out, k).read_bytes()).hexdigest()} & sums
+            except FileNotFoundError:
+                sums = set()
+        if sums:
+            complete[str(k)] = sums.pop()
+    _write_atomic(out / "manifest.json", _json({**manifest, "complete": complete}).encode())
+    for journal in out.glob("journal-*.jsonl"):
+        journal.unlink()
+    return len(complete)
+
+
+# --- the sweep and the loader ------------------------------------------------------------------------
+
+
+def sweep(
+    out,
+    grid: Grid,
+    solver: ChunkSolver | None = None,
+    *,
+    chunk: int = DEFAULT_CHUNK,
+    resume: bool = False,
+    progress: Callable[[int], None] | None = None,
+) -> dict:
+    """Solve every point of ``grid`` with ``solver`` (default :func:`pups3`: the 3-PUPS with the paper's
+    parameters) into the folder ``out``, ``chunk`` points per file; returns a summary (keys of
+    ``tensejax sweep --json``). ``progress(1)`` is called per chunk of this process's share.
+
+    resume: skip the chunks whose file matches a recorded checksum and recompute the others (missing,
+    half-written, corrupted). Without it a folder already holding this sweep is refused, as is (always)
+    a folder holding a sweep of another grid, configuration or chunk size (ValueError).
+    Under ``jax.distributed`` each process solves chunks p, p + N, ... (``out`` on a shared file system).
+    """
+    t0 = time.perf_counter()
+    solver = pups3() if solver is None else solver
+    if not isinstance(grid, Grid) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ValueError(f"sweep needs a tensejax.sweep.Grid and an integer chunk >= 1, got {type(grid)}, {chunk!r}")
+    chunk = int(min(chunk, grid.size))
+    n = chunk_count(grid.size, chunk)
+    out = Path(out)
+    manifest = {"format": FORMAT, "grid": grid.to_json(), "config": solver.config, "chunk": chunk, "chunks": n}
+    manifest = json.loads(_json(manifest))  # as it reads back from disk (tuples to lists)
+    _coordinate(out, manifest, resume)
+    rank, size = jax.process_index(), jax.process_count()
+    recorded = _recorded(out, _read_manifest(out) or manifest) if resume else {}
+    counts: dict[int, int] = {}
+    written = skipped = redone = 0
+    with open(out / f"journal-{rank}.jsonl", "a") as journal:
+        for k in range(rank, n, size):
+            path, tmp = _chunk_path(out, k), _chunk_path(out, k).with_suffix(".npz.tmp")
+            arrays = _read_chunk(out, k, recorded.get(k, set())) if resume else None
+            if arrays is None:
+                redone += int(resume and (path.exists() or tmp.exists()))
+                tmp.unlink(missing_ok=True)
+                a, b = k * chunk, min((k + 1) * chunk, grid.size)
+                points = grid.points(a, b)
+                points = np.concatenate([points, np.repeat(points[-1:], chunk - (b - a), axis=0)])  # one shape
+                arrays = {name: v[: b - a] for name, v in _named_leaves(solver.solve(points)).items()}
+                buffer = io.BytesIO()
+                np.savez(buffer, **arrays)
+                data = buffer.getvalue()
+                _write_atomic(path, data)
+                journal.write(json.dumps({"chunk": k, "sha256": hashlib.sha256(data).hexdigest()}) + "\n")
+                journal.flush()
+                os.fsync(journal.fileno())
+                written += 1
+            else:
+                skipped += 1
+            if "status" in arrays:
+                for code, c in zip(*np.unique(arrays["status"], return_counts=True), strict=True):
+                    counts[int(code)] = counts.get(int(code), 0) + int(c)
+            if progress is not None:
+                progress(1)
+    _barrier("done")
+    complete = _consolidate(out, manifest) if rank == 0 else None
+    from .equilibrium import Status
+
+    return {
+        "out": str(out),
+        "points": grid.size,
+        "chunk": chunk,
+        "chunks": n,
+        "written": written,
+        "skipped": skipped,
+        "redone": redone,
+        "complete": complete == n if rank == 0 else None,
+        "statuses": {Status(c).name.lower(): counts[c] for c in sorted(counts)},
+        "seconds": time.perf_counter() - t0,
+        "process_index": rank,
+        "process_count": size,
+    }
+
+
+def load(out, *, mmap: bool = False, verify: bool = True) -> dict[str, np.ndarray]:
+    """The whole grid's results of the sweep in ``out``: field name (``x``, ``nodes.A``, ``status``, ...)
+    -> array of shape ``grid.shape + field shape``. ``verify`` checks every chunk's SHA-256 (ValueError
+    naming the chunk if one is missing or corrupted). With ``mmap`` the arrays are assembled once,
+    chunk by chunk, into ``out/arrays/<field>.npy`` and returned memory-mapped (read-only): memory stays
+    bounded whatever the grid size."""
+    out = Path(out)
+    manifest = _read_manifest(out)
+    if manifest is None or manifest.get("format") != FORMAT:
+        raise ValueError(f"{out} holds no tensejax sweep (no manifest.json of format {FORMAT})")
+    shape, n, chunk = tuple(manifest["grid"]["shape"]), manifest["chunks"], manifest["chunk"]
+    size = math.prod(shape)
+    rec = _recorded(out, manifest)
+    missing = [k for k in range(n) if k not in rec]
+    if missing:
+        raise ValueError(
+            f"{out}: the sweep is incomplete ({len(missing)} of {n} chunks missing, first {missing[0]}); "
+            "run it again with --resume"
+        )
+    stamp = hashlib.sha256(_json({str(k): sorted(v) for k, v in sorted(rec.items())}).encode()).hexdigest()
+    target = out / "arrays"
+    if mmap and _read_stamp(target) == stamp:
+        return {p.stem: np.load(p, mmap_mode="r") for p in sorted(target.glob("*.npy"))}
+    build = out / f"arrays.tmp-{os.getpid()}" if mmap else None
+    result: dict[str, np.ndarray] = {}
+    for k in range(n):
+        arrays = _read_chunk(out, k, rec[k] if verify else None)
+        if arrays is None:
+            raise ValueError(
+                f"{out}: chunk {k} is missing or corrupted (checksum mismatch); run the sweep again with --resume"
+            )
+        if not result:
+            if build is not None:
+                shutil.rmtree(build, ignore_errors=True)
+                build.mkdir()
+            for name, v in arrays.items():
+                full = shape + v.shape[1:]
+                if build is not None:
+                    result[name] = np.lib.format.open_memmap(build / f"{name}.npy", "w+", v.dtype, full)
+                else:
+                    result[name] = np.empty(full, v.dtype)
+        for name, v in arrays.items():
+            result[name].reshape((size,) + v.shape[1:])[k * chunk : k * chunk + len(v)] = v
+    if build is None:
+        return result
+    for v in result.values():
+        v.flush()
+    del result
+    (build / "stamp").write_text(stamp)
+    with contextlib.suppress(FileNotFoundError):
+        shutil.rmtree(target)
+    os.replace(build, target)
+    return {p.stem: np.load(p, mmap_mode="r") for p in sorted(target.glob("*.npy"))}
+
+
+def _read_stamp(target: Path) -> str | None:
+    try:
+        return (target / "stamp").read_text()
+    except FileNotFoundError:
+        return None
