@@ -118,6 +118,8 @@ def lu_solve(M, B):
     """Solve M X = B (M n x n, B n x r) by Gaussian elimination with partial pivoting: one rolled loop
     step per column, row swaps by masks (no gather), so the program stays small to compile."""
     n = M.shape[0]
+    if n == 0:  # no unknowns (a model without constraints asks for its multipliers)
+        return jnp.zeros_like(B)
     W = jnp.concatenate([M, B], axis=1)
     rows = jnp.arange(n)
     at = jax.lax.dynamic_index_in_dim

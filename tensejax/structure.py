@@ -264,8 +264,26 @@ def from_dict(d: dict) -> Structure:
     )
 
 
+EXAMPLES = Path(__file__).parent / "examples"
+
+
+def examples() -> list[str]:
+    """Names of the shipped example descriptions (``tensejax/examples/*.json``)."""
+    return sorted(p.stem for p in EXAMPLES.glob("*.json"))
+
+
+def example_path(name: str) -> Path:
+    """The file of a shipped example (:func:`examples` lists them)."""
+    path = EXAMPLES / f"{name}.json"
+    if not path.is_file():
+        raise ValueError(f"unknown example {name!r} (examples: {', '.join(examples())})")
+    return path
+
+
 def load(path) -> Structure:
-    """Read and validate a JSON description file (or a shipped example: see :func:`example`)."""
+    """Read and validate a JSON description file, or a shipped example by name (:func:`examples`)."""
+    if isinstance(path, str) and not path.endswith(".json") and path in examples():
+        path = example_path(path)
     path = Path(path)
     try:
         text = path.read_text()

@@ -17,9 +17,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import loads
 from . import structure as description
 from .batch import DEFAULT_CHUNK, broadcast_leaves, map_batched
-from .equilibrium import Equilibrium, Options, Status, solve_direct, solve_inverse
+from .equilibrium import (
+    Equilibrium,
+    Options,
+    Status,
+    kkt_residual,
+    reduced_hessian_min_eig,
+    solve_direct,
+    solve_inverse,
+)
 from .mechanisms import nodal
 from .mechanisms.nodal import StructureParams
 from .model import Model
@@ -154,18 +163,18 @@ def _member_forces(t: Tensegrity, e: Equilibrium, params) -> jax.Array:
     return nodal.member_forces(t.layout, e.q, e.lam, e.rho, params)
 
 
-@partial(jax.jit, static_argnames=("t", "opts", "chunk", "inverse", "node"))
-def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, node=None):
-    """One batched program: the equilibria, every member's force and, with ``node``, that node's
-    compliance (3 x 3, :func:`tensejax.stiffness.node_response`)."""
-    node_map = lambda q, u: nodal.positions(t.layout, q)[node]  # noqa: E731
+@partial(jax.jit, static_argnames=("t", "opts", "chunk", "inverse", "nodes"))
+def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, nodes=None):
+    """One batched program: the equilibria, every member's force and, with ``nodes`` (a tuple of node
+    indices), the compliance of those nodes (3n x 3n, :func:`tensejax.stiffness.node_response`)."""
+    node_map = lambda q, u: nodal.positions(t.layout, q)[np.asarray(nodes)].reshape(-1)  # noqa: E731
 
     def fn(target, p, f):
         if inverse:
             e = solve_inverse(t.model, target, p, f, opts, x_start=t.x_ref)
         else:
             e = solve_direct(t.model, target, p, f, opts, u_start=t.inputs)
-        c = None if node is None else node_response(t.model, node_map, e.q, e.lam, e.rho, p, f)
+        c = None if nodes is None else node_response(t.model, node_map, e.q, e.lam, e.rho, p, f)
         return e, _member_forces(t, e, p), c
 
     return map_batched(fn, (target, params, loads), target.shape[:-1], chunk)
@@ -246,7 +255,8 @@ def inverse(
     _require_reference(t)
     if len(t.structure.inputs) != 3:
         raise ValueError(
-            f"inverse statics needs 3 inputs (one per output coordinate), {t.structure.name!r} has {len(t.structure.inputs)}"
+            f"inverse statics needs 3 inputs (one per output coordinate); {t.structure.name!r} has "
+            f"{len(t.structure.inputs)}"
         )
     x = jnp.asarray(x, dtype=float)
     if x.ndim == 0 or x.shape[-1] != 3:
@@ -257,17 +267,19 @@ def inverse(
 
 
 class NodeCompliance(NamedTuple):
-    """Compliance of one node: ``compliance`` (..., 3, 3) = dx/df of the node under a force on it
-    (exact linearisation); ``status`` (...,) of the equilibrium (NaN compliance unless CONVERGED)."""
+    """Compliance of nodes under forces on them (exact linearisation): ``full`` (..., 3n, 3n) = dx/df
+    of the n requested nodes stacked, ``blocks`` (..., n, 3, 3) each node's own block; NaN unless the
+    equilibrium's ``status`` (...,) is CONVERGED."""
 
-    compliance: jax.Array
+    full: jax.Array
+    blocks: jax.Array
     status: jax.Array
     equilibrium: StructureEquilibrium
 
 
 def compliance(
     t: Tensegrity,
-    node: str,
+    nodes,
     inputs=None,
     *,
     params=None,
@@ -275,12 +287,91 @@ def compliance(
     options: Options | None = None,
     chunk: int = DEFAULT_CHUNK,
 ) -> NodeCompliance:
-    """Exact compliance at ``node`` of the equilibria at ``inputs`` (as :func:`solve`): the 3 x 3
-    block of G J^-1 [G^T; 0] (J the KKT matrix, G = dx_node/dq), as the 3-PUPS's (Sec. 3.4).
-    NaN where the equilibrium is not CONVERGED."""
+    """Exact compliance at ``nodes`` (a node name or a list of them) of the equilibria at ``inputs``
+    (as :func:`solve`): G J^-1 [G^T; 0] with J the KKT matrix and G = dx_nodes/dq, one factorisation
+    per point for every node and direction, as the 3-PUPS's (Sec. 3.4). Stiffness along a unit
+    direction d at node i is 1 / (d^T C_ii d)."""
     _require_reference(t)
-    k = t.structure.node(node)
+    names = [nodes] if isinstance(nodes, str) else list(nodes)
+    index = tuple(t.structure.node(n) for n in names)
     u, params, loads, _ = _broadcast(t, _inputs(t, inputs), params, node_loads(t, loads))
-    e, forces, c = _batched(t, u, params, loads, _options(options, None, None), chunk, False, k)
-    ok = (e.status == Status.CONVERGED)[..., None, None]
-    return NodeCompliance(jnp.where(ok, c, jnp.nan), e.status, _result(t, e, forces))
+    e, forces, c = _batched(t, u, params, loads, _options(options, None, None), chunk, False, index)
+    c = jnp.where((e.status == Status.CONVERGED)[..., None, None], c, jnp.nan)
+    blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)
+    return NodeCompliance(c, blocks, e.status, _result(t, e, forces))
+
+
+@partial(jax.jit, static_argnames=("t", "opts"))
+def _relax_batch(t: Tensegrity, q0, opts):
+    ell, k = _scales(t.structure)
+    n, u, p = t.model.n_q, t.inputs, t.params
+
+    def fn(q0):
+        r = relax(t.model, q0, u, p, t.loads, ell=ell, k=k, opts=opts)
+        q, lam = r.z[:n], r.z[n:]
+        x = nodal.positions(t.layout, q)
+        J = jax.jacfwd(kkt_residual, argnums=2)(t.model, False, r.z, (u, p, t.loads))
+        return StructureEquilibrium(
+            nodes=x,
+            member_length=nodal.member_lengths(t.layout, x),
+            member_force=nodal.member_forces(t.layout, q, lam, u, p),
+            output=t.model.output(q, u, p),
+            inputs=u,
+            residual=r.residual,
+            min_reduced_hessian_eig=reduced_hessian_min_eig(J[:n, :n], J[n:, :n]),
+            stable=r.status == Status.CONVERGED,
+            status=r.status,
+            load_factor=jnp.ones(()),
+            equilibrium=None,
+        )
+
+    return map_batched(fn, (q0,), q0.shape[:-1])
+
+
+def from_drawings(t: Tensegrity, positions, *, options: Options | None = None) -> StructureEquilibrium:
+    """Equilibria found from many drawings of the same structure in one batch: ``positions``
+    (..., N, 3) are projected onto each node's support (a fixed node stays, a line or plane node moves
+    along it) and relaxed (:func:`tensejax.relax.relax`) at the described inputs, parameters and
+    loads. Where no equilibrium is near, the status says so (``equilibrium`` is None here)."""
+    x = jnp.asarray(positions, dtype=float)
+    if x.shape[-2:] != t.structure.positions.shape:
+        raise ValueError(f"positions must have shape (..., {len(t.structure.node_names)}, 3), got {x.shape}")
+    d = (x - t.structure.positions).reshape(x.shape[:-2] + (-1,))
+    # the columns of T are orthonormal: d T is the projection onto the free directions
+    return _relax_batch(t, d @ t.layout.T, options or Options())
+
+
+def allowable_forces(
+    t: Tensegrity,
+    node: str,
+    inputs=None,
+    *,
+    v1=None,
+    v2=None,
+    n_v1: int = 24,
+    n_v2: int = 12,
+    criterion: str = "exact",
+    f_max: float = 10.0,
+    resolution: float = 1e-3,
+    chunk: int = DEFAULT_CHUNK,
+) -> loads.AllowableForces:
+    """The allowable set of forces at ``node`` (Sec. 3.3, for any structure) at one configuration:
+    for each direction (v1, v2) of Eq. 17, the largest magnitude (in force units, up to ``f_max``)
+    with an admissible, continuously evolving stable equilibrium, on top of the described loads
+    and gravity. One batched continuation of the force from 0 to f_max per direction; it stops in
+    (t, t + dt) f_max with dt < 2 min_increment, so the limit is bracketed to ``resolution``."""
+    _require_reference(t)
+    loads.validate_search(criterion, f_max, resolution)
+    k = t.structure.node(node)
+    grid = loads.default_grid(n_v1, n_v2)
+    v1 = grid[0] if v1 is None else np.atleast_1d(np.asarray(v1, dtype=float))
+    v2 = grid[1] if v2 is None else np.atleast_1d(np.asarray(v2, dtype=float))
+    d = loads.direction(*np.meshgrid(v1, v2, indexing="ij")).reshape(-1, 3)
+    u = np.broadcast_to(np.asarray(_inputs(t, inputs)), (len(d), len(t.inputs)))
+    f = np.broadcast_to(np.asarray(t.loads), (len(d),) + t.loads.shape).copy()
+    f[:, k] += f_max * d
+    opts = loads.continuation_options(criterion, f_max, resolution)
+    e = solve(t, u, loads=f, options=opts, chunk=chunk)
+    status = np.asarray(e.status).reshape(len(v1), len(v2))
+    t_max = np.where(status == Status.CONVERGED, 1.0, np.asarray(e.equilibrium.load_factor).reshape(status.shape))
+    return loads.AllowableForces(v1, v2, t_max * f_max, status, criterion, resolution, f_max)

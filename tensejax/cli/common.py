@@ -59,7 +59,7 @@ def add_params(p: argparse.ArgumentParser, loads: bool = True) -> None:
             action="append",
             metavar=("NODE", "FX", "FY", "FZ"),
             default=[],
-            help="external force on node C_NODE (NODE 1..3); repeatable",
+            help="external force on node C_NODE (NODE 1..3; with --structure: a node name); repeatable",
         )
         g.add_argument(
             "--tripod",
@@ -121,3 +121,51 @@ def table(d: dict) -> str:
         return str(v)
 
     return "\n".join(f"{k:>24}: {fmt(v)}" for k, v in d.items())
+
+
+def add_structure(p, *, loads: bool = True) -> None:
+    """``--structure FILE`` and the options that go with it: ``--input NAME=VALUE`` (repeatable) and,
+    with ``loads``, ``--force NODE FX FY FZ`` read by :func:`structure_from` (NODE a node name)."""
+    g = p.add_argument_group("structure (instead of the 3-PUPS options)")
+    g.add_argument("--structure", metavar="FILE", help="a structure description (JSON, docs/structures.md)")
+    g.add_argument(
+        "--input", action="append", default=[], metavar="NAME=VALUE", help="set an input of the structure; repeatable"
+    )
+
+
+def structure_from(args):
+    """(Tensegrity, inputs dict, node loads dict or None) from ``--structure``, ``--input`` and
+    ``--force``; InvalidInput for a file or value the user must change."""
+    from .. import tensegrity
+    from ..equilibrium import Status
+
+    try:
+        t = tensegrity.prepare(args.structure)
+    except ValueError as err:
+        raise InvalidInput(str(err)) from None
+    if t.status != Status.CONVERGED:
+        raise InvalidInput(
+            f"{args.structure}: no stable equilibrium found from the drawing ({Status(t.status).name.lower()})"
+        )
+    inputs = {}
+    for item in args.input:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise InvalidInput(f"--input must be NAME=VALUE, got {item!r}")
+        if name not in t.structure.inputs:
+            raise InvalidInput(f"--input: unknown input {name!r} (inputs: {', '.join(t.structure.inputs) or 'none'})")
+        try:
+            inputs[name] = finite_float(value)
+        except argparse.ArgumentTypeError as err:
+            raise InvalidInput(f"--input {name}: {err}") from None
+    loads = None
+    if getattr(args, "force", None):
+        loads = {n: f.tolist() for n, f in zip(t.structure.node_names, t.structure.loads, strict=True)}
+        for node, *components in args.force:
+            if node not in t.structure.node_names:
+                raise InvalidInput(f"--force: unknown node {node!r}")
+            try:
+                loads[node] = [finite_float(c) for c in components]
+            except argparse.ArgumentTypeError as err:
+                raise InvalidInput(f"--force: {err}") from None
+    return t, inputs, loads

@@ -8,11 +8,13 @@ from .common import (
     EXIT_NO_EQUILIBRIUM,
     InvalidInput,
     add_params,
+    add_structure,
     finite_float,
     loads_from,
     params_from,
     positive_float,
     print_json,
+    structure_from,
     table,
 )
 
@@ -40,9 +42,57 @@ def equilibrium_dict(e) -> dict:
     }
 
 
+def structure_dict(t, e) -> dict:
+    """The JSON object of one equilibrium of a structure (keys of ``tensejax solve --structure --json``)."""
+    from ..equilibrium import Status
+
+    s = t.structure
+    return {
+        "status": Status(int(e.status)).name.lower(),
+        "message": Status(int(e.status)).message,
+        "structure": s.name,
+        "inputs": dict(zip(s.input_names, np.asarray(e.inputs).tolist(), strict=True)),
+        "nodes": dict(zip(s.node_names, np.asarray(e.nodes), strict=True)),
+        "members": [
+            {"name": m.name, "type": m.type, "length": float(length), "force": float(force)}
+            for m, length, force in zip(s.members, np.asarray(e.member_length), np.asarray(e.member_force), strict=True)
+        ],
+        "output": e.output,
+        "residual": float(e.residual),
+        "min_reduced_hessian_eig": float(e.min_reduced_hessian_eig),
+        "stable": bool(e.stable),
+        "load_factor": float(e.load_factor),
+    }
+
+
+def _cmd_structure(args) -> int:
+    from .. import tensegrity
+
+    if args.rho is not None:
+        raise InvalidInput("--rho is for the 3-PUPS; a structure takes --input NAME=VALUE")
+    t, inputs, loads = structure_from(args)
+    e = tensegrity.solve(t, inputs, loads=loads, criterion=args.criterion)
+    d = structure_dict(t, e)
+    if args.plot:
+        from .. import plot
+
+        plot.save(plot.structure_3d(t.structure, e), args.plot)
+    if args.json:
+        print_json(d)
+    else:
+        members = {m["name"]: f"{m['type']:>6} length {m['length']:.6g} force {m['force']:+.6g}" for m in d["members"]}
+        print(table({k: d[k] for k in ("status", "structure", "inputs", "output", "residual", "stable")}))
+        print(table({"members": members}))
+    return 0 if d["status"] == "converged" else EXIT_NO_EQUILIBRIUM
+
+
 def _cmd_equilibrium(args, inverse: bool) -> int:
     from .. import statics
 
+    if not inverse and args.structure:
+        return _cmd_structure(args)
+    if not inverse and args.rho is None:
+        raise InvalidInput("give --rho R1 R2 R3 (the 3-PUPS) or --structure FILE")
     params = params_from(args)
     forces, tripod = loads_from(args)
     if inverse:
@@ -64,17 +114,22 @@ def add_solve(sub) -> None:
         help="direct static problem: the equilibrium for given actuator lengths",
         description="Direct static problem (Sec. 3.1): the stable equilibrium for actuator lengths rho, under "
         "gravity and external loads, from the closed-form unloaded equilibrium by load continuation. "
+        "With --structure FILE: the equilibrium of any described structure at its inputs (--input NAME=VALUE) "
+        "and node loads (--force NODE FX FY FZ, NODE a node name), by continuation from the equilibrium found "
+        "from the drawing; JSON keys status, message, nodes, members (name, type, length, force: tension "
+        "positive), output, residual, min_reduced_hessian_eig, stable, load_factor. "
         "Exit 0: converged to a stable equilibrium; 3: none found (the status says why); 2: invalid input.",
     )
     p.add_argument(
         "--rho",
         nargs=3,
         type=positive_float,
-        required=True,
         metavar=("R1", "R2", "R3"),
-        help="actuator lengths rho_1..rho_3",
+        help="actuator lengths rho_1..rho_3 of the 3-PUPS",
     )
     _add_common(p)
+    add_structure(p)
+    p.add_argument("--plot", metavar="FILE", help="with --structure: draw the equilibrium in 3D (png, pdf, svg)")
     p.set_defaults(run=lambda a: _cmd_equilibrium(a, inverse=False))
 
 

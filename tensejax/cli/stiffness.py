@@ -9,10 +9,12 @@ from .common import (
     InvalidInput,
     Parser,
     add_params,
+    add_structure,
     loads_from,
     params_from,
     positive_float,
     print_json,
+    structure_from,
     table,
     to_json,
 )
@@ -47,9 +49,49 @@ def _stiffness_dict(comp, params, method: str, df) -> dict:
     return d
 
 
+def _cmd_structure_stiffness(args) -> int:
+    """``tensejax stiffness --structure FILE --node NAME``: the keys of the 3-PUPS's for one node."""
+    from .. import tensegrity
+    from ..equilibrium import Status
+
+    if args.rho is not None:
+        raise InvalidInput("--rho is for the 3-PUPS; a structure takes --input NAME=VALUE")
+    if args.node is None:
+        raise InvalidInput("--structure needs --node NAME (the node whose stiffness is computed)")
+    if args.method != "exact":
+        raise InvalidInput("--method fd is the paper's 3-PUPS procedure; structures use the exact linearisation")
+    t, inputs, loads = structure_from(args)
+    if args.node not in t.structure.node_names:
+        raise InvalidInput(f"--node: unknown node {args.node!r} (nodes: {', '.join(t.structure.node_names)})")
+    r = tensegrity.compliance(t, args.node, inputs, loads=loads)
+    status = Status(int(r.status))
+    c = np.asarray(r.compliance)
+    w, v = np.linalg.eigh(c) if status == Status.CONVERGED else (np.full(3, np.nan), np.full((3, 3), np.nan))
+    d = {
+        "method": "exact",
+        "status": status.name.lower(),
+        "message": status.message,
+        "node": args.node,
+        "x": np.asarray(r.equilibrium.nodes)[t.structure.node(args.node)],
+        "compliance": c,
+        "axis_stiffness": 1.0 / np.diagonal(c),
+        "principal": {"node": args.node, "stiffness": 1.0 / w, "directions": v.T},
+    }
+    if args.json:
+        print_json(d)
+    else:
+        print(table({k: d[k] for k in ("status", "node", "x", "axis_stiffness")}))
+        print(table({"principal stiffness": d["principal"]["stiffness"]}))
+    return 0 if status == Status.CONVERGED else EXIT_NO_EQUILIBRIUM
+
+
 def _cmd_stiffness(args) -> int:
     from .. import stiffness
 
+    if args.structure:
+        return _cmd_structure_stiffness(args)
+    if args.rho is None:
+        raise InvalidInput("give --rho R1 R2 R3 (the 3-PUPS) or --structure FILE --node NAME")
     params = params_from(args)
     forces, tripod = loads_from(args)
     rho = np.asarray(args.rho)
@@ -76,12 +118,14 @@ def add_stiffness(sub) -> None:
         "gravity and loads: compliance blocks C_ii, stiffness along X, Y, Z (Eq. 18, normalised by K) and "
         "principal stiffnesses and directions (largest first). --method exact linearises the equilibrium "
         "(KKT) system; --method fd is the paper's +-df finite difference (df = K/1000). "
+        "With --structure FILE --node NAME: the same keys for one node of any described structure (stiffness "
+        "in force per length, not normalised; principal directions as rows, stiffest first). "
         "Exit 0: stable equilibrium; 3: none found; 2: invalid input.",
     )
-    p.add_argument(
-        "--rho", nargs=3, type=positive_float, required=True, metavar=("R1", "R2", "R3"), help="actuator lengths"
-    )
+    p.add_argument("--rho", nargs=3, type=positive_float, metavar=("R1", "R2", "R3"), help="actuator lengths")
     add_params(p)
+    add_structure(p)
+    p.add_argument("--node", help="with --structure: the node (a name)")
     p.add_argument("--method", choices=["exact", "fd"], default="exact", help="exact (default) or fd (Eq. 18)")
     p.add_argument("--df", type=positive_float, help="force increment of --method fd (default K/1000)")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -82,13 +82,21 @@ def spring_lengths(q: jax.Array, rho: jax.Array) -> jax.Array:
 
 
 def tripod_apex(c: jax.Array, L: jax.Array) -> jax.Array:
-    """Apex T of the tripod of three struts of length L on C1, C2, C3 (Sec. 3.3).
+    """Apex T of the tripod of three struts of length L on C1, C2, C3 (Sec. 3.3): the point at
+    distance L from every C_i on the side of the unit normal n of C1C2C3 that points away from the
+    base, ``T = p + sqrt(L^2 - R^2) n`` with p the circumcentre and R the circumradius of C1C2C3
+    (``centroid + L sqrt(2/3) n`` on the equilateral triangle the cables keep).
 
-    ``T = centroid(c) + L sqrt(2/3) n`` with n the unit normal of C1C2C3 pointing away from the base.
+    Written for any triangle, not only the equilateral one, so that its gradient, the forces f_T
+    puts on C1..C3, is the paper's "unique set of equivalent forces": the struts' axial forces, as
+    in a pin-jointed tripod. (The equilateral formula gives the same equilibria and stability but
+    a different share of the load between the cables and the nodes: other cable tensions.)
     """
-    n = jnp.cross(c[1] - c[0], c[2] - c[0])
-    n = n / jnp.linalg.norm(n)
-    return jnp.mean(c, axis=0) + L * (2.0 / 3.0) ** 0.5 * n
+    a, b = c[0] - c[2], c[1] - c[2]
+    axb = jnp.cross(a, b)
+    n = axb / jnp.linalg.norm(axb)
+    p = c[2] + jnp.cross(jnp.dot(a, a) * b - jnp.dot(b, b) * a, axb) / (2.0 * jnp.dot(axb, axb))
+    return p + jnp.sqrt(L**2 - jnp.sum((p - c[2]) ** 2)) * n
 
 
 def energy(q: jax.Array, rho: jax.Array, params: Params, loads: Loads) -> jax.Array:

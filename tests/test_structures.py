@@ -1,0 +1,290 @@
+"""Structures from a description (tensejax.structure, tensejax.tensegrity) against independent truth:
+the 3-PUPS hand model (its own coordinates, closed forms and solver), closed forms of small
+structures, central differences, and the validation of every bad description.
+
+Compile time dominates: each structure is compiled once per program shape, so the checks share a few
+batched calls."""
+
+import json
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tensejax as tj
+from tensejax import stiffness, tensegrity
+from tensejax.cli import run
+from tensejax.mechanisms.nodal import StructureParams
+from tensejax.structure import Builder, from_dict
+
+EXAMPLES = pathlib.Path(tj.__file__).parent / "examples"
+CONVERGED = tj.Status.CONVERGED
+N = 1024
+G = 9.81
+SQRT3 = 3.0**0.5
+
+
+@pytest.fixture(scope="module")
+def pups3():
+    t = tensegrity.prepare(EXAMPLES / "pups3.json")
+    assert t.status == CONVERGED and t.residual <= 1e-10
+    return t
+
+
+def pups3_params(t, K, m):
+    """The description's parameters for spring stiffness K (base springs sqrt(3)/3 K) and a mass m at
+    every A_i and C_i (the statics of the sleeves and cores, DESIGN.md)."""
+    ratio = np.array(
+        [SQRT3 / 3.0 if mb.name.startswith("base") else 1.0 for mb in t.structure.members if mb.type == "spring"]
+    )
+    heavy = np.array([n[0] in "AC" for n in t.structure.node_names], dtype=float)
+    return t.params._replace(stiffness=K * jnp.asarray(ratio), mass=m * jnp.asarray(heavy))
+
+
+def random_loaded(rng, n):
+    """Random poses (Fig. 6 region), gravity m g = 0.02 K and random tripod forces |f_T| <= 0.1 K."""
+    x = np.column_stack([rng.uniform(-0.4, 0.4, n), rng.uniform(-0.4, 0.4, n), rng.uniform(1.7, 2.3, n)])
+    rho = np.asarray(jax.vmap(tj.closed.inverse, (0, None))(jnp.asarray(x), 0.5**0.5))
+    f = rng.normal(size=(n, 3))
+    f *= rng.uniform(0, 0.1, (n, 1)) / np.linalg.norm(f, axis=1, keepdims=True)
+    return rho, f
+
+
+def test_pups3_description_matches_hand_model(pups3):
+    """>= 1000 random inputs under gravity (m g = 0.02 K) and tripod loads: x, cable tensions, actuator
+    forces (minus the leg forces), compliance at C1..C3 and the sign of the smallest reduced-Hessian
+    eigenvalue agree with the hand model (other coordinates, closed-form warm start) to 1e-9."""
+    rng = np.random.default_rng(1)
+    rho, f = random_loaded(rng, N)
+    m = 0.02 / G
+    hand = stiffness.compliance(rho, tj.Params(m=m), tripod=f)
+    loads = np.zeros((N,) + pups3.loads.shape)
+    loads[:, pups3.structure.node("T")] = f
+    ours = tensegrity.compliance(pups3, ["C1", "C2", "C3"], rho, params=pups3_params(pups3, 1.0, m), loads=loads)
+    e, h = ours.equilibrium, hand.equilibrium
+    both = (np.asarray(e.status) == CONVERGED) & (np.asarray(h.status) == CONVERGED)
+    assert both.mean() > 0.9
+    assert np.mean(np.asarray(e.status) == np.asarray(h.status)) > 0.99
+    names = [mb.name for mb in pups3.structure.members]
+    legs = [names.index(f"leg{i}") for i in (1, 2, 3)]
+    cables = [names.index(f"cable{i}") for i in (1, 2, 3)]
+    np.testing.assert_allclose(np.asarray(e.output)[both], np.asarray(h.x)[both], atol=1e-9)
+    np.testing.assert_allclose(
+        np.asarray(e.member_force)[both][:, cables], np.asarray(h.cable_tension)[both], atol=1e-9
+    )
+    np.testing.assert_allclose(
+        -np.asarray(e.member_force)[both][:, legs], np.asarray(h.actuator_force)[both], atol=1e-9
+    )
+    np.testing.assert_allclose(np.asarray(ours.blocks)[both], np.asarray(hand.blocks)[both], atol=1e-9)
+    sign = np.sign(np.asarray(e.min_reduced_hessian_eig)) == np.sign(np.asarray(h.min_reduced_hessian_eig))
+    assert sign[both].all()
+    np.testing.assert_array_equal(np.asarray(e.stable), np.asarray(h.stable))
+
+
+def test_pups3_gradients_match_hand_model(pups3):
+    """d x / d (rho, K) through the description's solve equals the hand model's (both by implicit
+    differentiation, in different coordinates) under gravity."""
+    rho = jnp.array([[2.0, 2.1, 1.9], [2.3, 1.8, 2.0], [1.9, 1.9, 2.4]])
+    m = 0.02 / G
+
+    def ours(rho, K):
+        return tensegrity.solve(pups3, rho, params=pups3_params(pups3, K, m)).output
+
+    def hand(rho, K):
+        return tj.solve(rho, tj.Params(K=K, m=m)).x
+
+    # the points are independent: the jacobian of the sum over points stacks the per-point jacobians
+    j_ours = jax.jacfwd(lambda r, K: ours(r, K).sum(0), argnums=(0, 1))(rho, 1.0)
+    j_hand = jax.jacfwd(lambda r, K: hand(r, K).sum(0), argnums=(0, 1))(rho, 1.0)
+    np.testing.assert_allclose(np.asarray(j_ours[0]), np.asarray(j_hand[0]), atol=1e-9)
+    np.testing.assert_allclose(np.asarray(j_ours[1]), np.asarray(j_hand[1]), atol=1e-9)
+
+
+def test_pups3_inverse_matches_closed_form(pups3):
+    """Inverse statics by output-path continuation: unloaded, the inputs are Eqs. 26-28's."""
+    x = jnp.array([[0.1, -0.2, 2.1], [-0.3, 0.2, 1.8], [0.0, 0.0, 2.0]])
+    e = tensegrity.inverse(pups3, x)
+    assert np.all(np.asarray(e.status) == CONVERGED)
+    closed = jax.vmap(tj.closed.inverse, (0, None))(x, 0.5**0.5)
+    np.testing.assert_allclose(np.asarray(e.inputs), np.asarray(closed), atol=1e-9)
+    np.testing.assert_allclose(np.asarray(e.output), np.asarray(x), atol=1e-10)
+
+
+def test_perturbed_drawings_reach_the_same_equilibrium(pups3):
+    """Drawings perturbed by up to 20 % of the mean member length reach the reference equilibrium;
+    a drawing far from any equilibrium gets a status (not a wrong answer)."""
+    s = pups3.structure
+    rng = np.random.default_rng(2)
+    scale = 0.2 * np.mean([np.linalg.norm(s.positions[mb.j] - s.positions[mb.i]) for mb in s.members])
+    d = rng.normal(size=(16,) + s.positions.shape)
+    d *= rng.uniform(0, scale, d.shape[:2] + (1,)) / np.linalg.norm(d, axis=-1, keepdims=True)
+    e = tensegrity.from_drawings(pups3, s.positions + d)
+    assert np.all(np.asarray(e.status) == CONVERGED)
+    ref = np.asarray(tensegrity.from_drawings(pups3, s.positions[None]).nodes[0])
+    np.testing.assert_allclose(np.asarray(e.nodes), np.broadcast_to(ref, e.nodes.shape), atol=1e-8)
+
+
+def spring_column():
+    """Node F on a vertical line between a fixed node O above (tension-only spring k1, rest l0) and a
+    fixed node G below (spring k2, rest 0), with a mass at F."""
+    return (
+        Builder("column")
+        .node("O", [0, 0, 0], support="fixed")
+        .node("F", [0, 0, -1.5], support={"line": [0, 0, 1]}, mass=0.1)
+        .node("G", [0, 0, -3], support="fixed")
+        .spring("O", "F", stiffness=2.0, rest_length=1.0, tension_only=True, name="top")
+        .spring("F", "G", stiffness=1.0, rest_length=0.0, name="bottom")
+        .output("F")
+        .build()
+    )
+
+
+def test_tension_only_spring_closed_form():
+    """Taut: k1 (-z - 1) = k2 (z + 3) + m g; pushed up past the rest length the top spring goes slack
+    and carries nothing: k2 (z + 3) + m g = F_up. Newton crosses the kink by continuation."""
+    t = tensegrity.prepare(spring_column())
+    k1, k2, mg = 2.0, 1.0, 0.1 * G
+    lift = np.zeros((2, 3, 3))
+    lift[1, 1, 2] = 3.0
+    e = tensegrity.solve(t, loads=lift)
+    assert np.all(np.asarray(e.status) == CONVERGED)
+    z = np.asarray(e.output)[:, 2]
+    np.testing.assert_allclose(z[0], -(k1 + 3 * k2 + mg) / (k1 + k2), atol=1e-10)
+    np.testing.assert_allclose(z[1], (3.0 - mg) / k2 - 3.0, atol=1e-10)
+    assert z[1] > -1.0 and np.asarray(e.member_force)[1, 0] == 0.0
+
+
+def two_bar():
+    """A bar of input length 'a' from a fixed node to C (in the plane y = 0), a spring from C to
+    another fixed node, a mass and a load at C."""
+    return (
+        Builder("two-bar")
+        .node("A", [0, 0, 0], support="fixed")
+        .node("B", [2, 0, 0], support="fixed")
+        .node("C", [1, 0, 1], support={"plane": [0, 1, 0]}, mass=0.1, load=[0.3, 0.0, -0.2])
+        .bar("A", "C", length="a", name="bar")
+        .spring("B", "C", stiffness=1.5, rest_length=0.5, name="spring")
+        .input("a", 1.4)
+        .output("C")
+        .build()
+    )
+
+
+def test_gradients_of_every_numeric_field_match_central_differences():
+    """jacfwd of the output and member forces w.r.t. stiffness, rest length, bar length (an input),
+    mass, gravity and the node loads equals central differences of fresh solves."""
+    t = tensegrity.prepare(two_bar())
+    assert t.status == CONVERGED
+    p0, f0 = t.params, t.loads
+    flat0 = jnp.concatenate([t.inputs, p0.stiffness, p0.rest_length, p0.mass, p0.gravity, f0[2]])
+
+    def unpack(v):
+        p = StructureParams(v[1:2], v[2:3], p0.length, p0.mass.at[2].set(v[3]), v[4:7])
+        return v[0:1], p, f0.at[2].set(v[7:10])
+
+    def response(v):
+        u, p, f = unpack(v)
+        e = tensegrity.solve(t, u[None], params=jax.tree.map(lambda a: a[None], p), loads=f[None])
+        return jnp.concatenate([e.output[0], e.member_force[0]])
+
+    jac = np.asarray(jax.jacfwd(response)(flat0))
+    h = 1e-5
+    steps = np.concatenate([np.eye(len(flat0)) * h, -np.eye(len(flat0)) * h])
+    vs = flat0 + steps
+    batch = [unpack(v) for v in vs]
+    u = jnp.stack([b[0] for b in batch])
+    p = jax.tree.map(lambda *a: jnp.stack(a), *[b[1] for b in batch])
+    f = jnp.stack([b[2] for b in batch])
+    e = tensegrity.solve(t, u, params=p, loads=f)
+    assert np.all(np.asarray(e.status) == CONVERGED)
+    r = np.concatenate([np.asarray(e.output), np.asarray(e.member_force)], axis=1)
+    fd = (r[: len(flat0)] - r[len(flat0) :]).T / (2 * h)
+    np.testing.assert_allclose(jac, fd, atol=1e-7)
+    assert np.all(np.abs(jac[:, [7, 9]]).sum(0) > 0) and np.all(jac[:, 8] == 0)  # y is held by the plane
+
+
+BAD = {
+    "unknown node": ({"members": [{"type": "bar", "nodes": ["A", "Z"]}]}, "'Z'"),
+    "duplicate member": ({"members": [{"name": "m", "type": "bar", "nodes": ["A", "B"]}] * 2}, "'m'"),
+    "self-joined member": ({"members": [{"name": "m", "type": "bar", "nodes": ["A", "A"]}]}, "'m'"),
+    "zero length": ({"members": [{"name": "m", "type": "cable", "nodes": ["A", "B"], "length": 0}]}, "'m'"),
+    "negative stiffness": ({"members": [{"name": "s", "type": "spring", "nodes": ["A", "B"], "stiffness": -1}]}, "'s'"),
+    "negative mass": ({"masses": {"B": -0.1}}, "masses.B"),
+    "negative rest length": (
+        {"members": [{"name": "s", "type": "spring", "nodes": ["A", "B"], "stiffness": 1, "rest_length": -1}]},
+        "'s'",
+    ),
+    "non-finite number": ({"nodes": {"A": [0, 0, 0], "B": [1, 0, float("nan")]}}, "nodes.B"),
+    "unknown member type": ({"members": [{"name": "m", "type": "rope", "nodes": ["A", "B"]}]}, "'m'"),
+    "unknown support": ({"supports": {"A": "welded"}}, "supports.A"),
+    "zero support direction": ({"supports": {"A": {"line": [0, 0, 0]}}}, "supports.A"),
+    "input not given": ({"members": [{"name": "m", "type": "bar", "nodes": ["A", "B"], "length": "r"}]}, "'r'"),
+    "empty output": ({"output": []}, "'output'"),
+}
+
+
+def base_description():
+    return {
+        "name": "bad",
+        "nodes": {"A": [0, 0, 0], "B": [1, 0, 0]},
+        "supports": {"A": "fixed"},
+        "members": [{"name": "m", "type": "bar", "nodes": ["A", "B"]}],
+        "output": ["B"],
+    }
+
+
+@pytest.mark.parametrize("case", sorted(BAD), ids=lambda c: c.replace(" ", "-"))
+def test_bad_descriptions_name_the_entry(case, tmp_path, capsys):
+    """Each bad description of the issue's item 2: ValueError naming the entry; the CLI exits 2 with
+    one line and no traceback."""
+    change, needle = BAD[case]
+    d = {**base_description(), **change}
+    with pytest.raises(ValueError, match=needle.replace("[", r"\[")):
+        from_dict(d)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(d).replace("NaN", "NaN"))
+    assert run(["solve", "--structure", str(path), "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "Traceback" not in err[0]
+
+
+def test_cli_solve_and_stiffness_structure_keys(tmp_path, capsys):
+    """`tensejax solve --structure` and `stiffness --structure --node` print the issue's keys, the
+    input reaches the bar, the compliance is symmetric, positive definite in the plane the node moves
+    in and zero across it; bad options exit 2."""
+    path = tmp_path / "two_bar.json"
+    path.write_text(json.dumps(two_bar().to_dict()))
+    assert run(["solve", "--structure", str(path), "--input", "a=1.5", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert {"status", "message", "nodes", "members", "output", "residual", "min_reduced_hessian_eig", "stable",
+            "load_factor"} <= set(d)  # fmt: skip
+    assert [mb["name"] for mb in d["members"]] == ["bar", "spring"]
+    assert set(d["members"][0]) == {"name", "type", "length", "force"}
+    assert d["members"][0]["length"] == pytest.approx(1.5, abs=1e-10)
+    assert run(["stiffness", "--structure", str(path), "--node", "C", "--json"]) == 0
+    k = json.loads(capsys.readouterr().out)
+    assert {"axis_stiffness", "principal", "compliance"} <= set(k)
+    c = np.asarray(k["compliance"])
+    np.testing.assert_allclose(c, c.T, atol=1e-12)
+    assert c[1, 1] == 0.0 and np.all(np.linalg.eigvalsh(c[::2, ::2]) > 0)  # y is held by the plane
+    assert run(["solve", "--structure", str(path), "--input", "b=1"]) == 2
+    assert run(["stiffness", "--structure", str(path), "--node", "Q"]) == 2
+    assert run(["solve", "--structure", str(path), "--rho", "2", "2", "2"]) == 2
+
+
+def test_tripod_forces_are_the_struts_axial_forces():
+    """Sec. 3.3: the struts are joined by spherical joints, so the forces f_T puts on C1..C3 (the
+    gradient of f_T . T(c)) lie along the struts and sum to f_T, also off the equilateral triangle."""
+    from tensejax.mechanisms import pups3
+
+    rng = np.random.default_rng(3)
+    L = 0.5**0.5
+    c = jnp.asarray(np.array([[-0.5, -0.3, 2.0], [0.5, -0.3, 2.1], [0.0, 0.55, 1.9]]) * L + rng.normal(0, 0.02, (3, 3)))
+    f = jnp.array([0.3, -0.2, -0.5])
+    T = pups3.tripod_apex(c, L)
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(T - c), axis=1), L, rtol=1e-12)
+    g = np.asarray(jax.grad(lambda c: f @ pups3.tripod_apex(c, L))(c))
+    np.testing.assert_allclose(np.cross(g, np.asarray(T - c)), 0.0, atol=1e-12)
+    np.testing.assert_allclose(g.sum(0), np.asarray(f), atol=1e-12)
