@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import jax
@@ -12,7 +13,12 @@ def enable_persistent_cache() -> str | None:
     """Keep compiled XLA programs on disk so that a later process skips compilation.
 
     Folder: ``$TENSEJAX_CACHE_DIR``, else ``$XDG_CACHE_HOME/tensejax/jax``, else ``~/.cache/tensejax/jax``.
-    ``TENSEJAX_NO_CACHE=1`` turns the cache off. Returns the folder, or None when off or not writable.
+    ``TENSEJAX_NO_CACHE=1`` turns the cache off. Returns the folder, or None when off or not writable
+    (a folder that cannot be created or written is no cache, not an error).
+
+    An entry that cannot be read (truncated, corrupted, from another jaxlib) is a cache miss: jax
+    compiles again and overwrites it. Its warning (two lines per entry) is silenced, so that stderr
+    keeps the command's one-line messages.
     """
     if os.environ.get("TENSEJAX_NO_CACHE", "") not in ("", "0"):
         return None
@@ -22,6 +28,10 @@ def enable_persistent_cache() -> str | None:
         path.mkdir(parents=True, exist_ok=True)
     except OSError:
         return None
+    if not os.access(path, os.W_OK | os.X_OK):
+        return None
+    jax.config.update("jax_raise_persistent_cache_errors", False)  # a bad entry falls back to compiling
+    warnings.filterwarnings("ignore", message="Error (reading|writing) persistent compilation cache entry")
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     return str(path)

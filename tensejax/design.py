@@ -12,8 +12,8 @@ the spring constants matter otherwise only through m g / K, external loads and t
 transversal springs (Sec. 2 chooses sqrt(3)/3 so that base springs and cables have equal lengths).
 
 Points of a batch whose equilibrium fails (status != CONVERGED) are masked out of objective and gradient
-(``jnp.where`` on the status, inputs replaced by a safe point first so that no NaN reaches the gradient)
-and counted.
+(``jnp.where`` on the status; the engine's failed points contribute zero, never NaN, to a gradient) and
+counted.
 """
 
 from __future__ import annotations
@@ -29,13 +29,11 @@ import optax
 
 from . import stiffness
 from .equilibrium import Options, Status
-from .mechanisms.pups3 import MODEL, SQRT3, Params
+from .mechanisms.pups3 import SQRT3, Params
 from .statics import inverse
 
 HOME = (0.0, 0.0, 2.0)  # the home pose, on the mechanism's axis of symmetry
 OPTIONS = Options(tol=1e-12)  # tight: central differences of the objectives check the gradients to 1e-6
-CHUNK = 64  # poses per compiled solver call: the default 8 x 8 grid is one, larger grids reuse it (vmapped
-# batches of 256 differentiated solves wedged XLA's CPU runtime here, as larger ones do in the engine)
 
 
 class Design(NamedTuple):
@@ -104,21 +102,6 @@ def pose_grid(n: int = 8, half_width: float = 0.3, z: float = 2.0) -> jax.Array:
     return jnp.stack([X, Y, jnp.full_like(X, z)], axis=-1)
 
 
-def _reachable(x, params: Params):
-    """Whether the closed-form warm start of the inverse problem exists at x (Eqs. 26-28, S1 > 0):
-    where it does not, the engine returns NaN, which must not reach a gradient."""
-
-    params = jax.lax.stop_gradient(params)
-
-    def one(x):
-        u0, ok_u = MODEL.inverse_warm_start(x, params)
-        _, ok_q = MODEL.warm_start(u0, params)
-        return ok_u & ok_q
-
-    flat = jax.lax.stop_gradient(x).reshape(-1, 3)
-    return jax.vmap(one)(flat).reshape(x.shape[:-1])
-
-
 class PoseAnalysis(NamedTuple):
     """What the objectives read off the equilibria holding the effector at a batch of poses.
 
@@ -138,11 +121,9 @@ def analyse(design: Design, poses, tripod, *, g: float = 9.81, options: Options 
     inverse problem (Sec. 3.2), then the exact compliance there (``tensejax.stiffness``; an inverse
     solution is the direct equilibrium for the actuator lengths it finds)."""
     params = design.params(g)
-    ok = _reachable(poses, params)
-    safe = jnp.where(ok[..., None], poses, jnp.asarray(HOME))
-    eq = inverse(safe, params, tripod=tripod, options=options)
+    eq = inverse(poses, params, tripod=tripod, options=options)
     comp = stiffness.compliance_at(eq, params, tripod=tripod)
-    converged = ok & (eq.status == Status.CONVERGED)
+    converged = eq.status == Status.CONVERGED
     k = stiffness.axis_stiffness(comp, 1.0)
     return PoseAnalysis(
         stiffness=jnp.where(converged[..., None, None], k, 1.0),
@@ -294,33 +275,19 @@ def _as_design(design: Design) -> Design:
     return Design(*(jnp.asarray(v, dtype=float) for v in design))
 
 
-def _chunks(problem: Problem) -> list[slice]:
-    n = problem.poses.shape[0]
-    return [slice(i, min(i + CHUNK, n)) for i in range(0, n, CHUNK)]
-
-
 def evaluate(problem: Problem, design: Design):
-    """(objective, failed points, gradient as a Design) by implicit differentiation of every equilibrium.
-
-    The poses go through the solver in chunks of at most :data:`CHUNK`; the objective couples them (a
-    soft-min), so its cotangent is split back over the chunks' pullbacks and their gradients summed."""
-    d = _as_design(design)
-    chunks = _chunks(problem)
-    parts = [_linearise(d, problem.poses[c], problem.tripod[c]) for c in chunks]
-    k = jnp.concatenate([out[0] for out, _, _ in parts])
-    margin = jnp.concatenate([out[1] for out, _, _ in parts])
-    converged = jnp.concatenate([conv for _, _, conv in parts])
+    """(objective, failed points, gradient as a Design) by implicit differentiation of every equilibrium:
+    the objective couples the poses (a soft-min), so its cotangent goes back through one pullback of all
+    of them (the engine is batched and shardable with its derivatives: no chunking here)."""
+    (k, margin), pullback, converged = _linearise(_as_design(design), problem.poses, problem.tripod)
     obj = lambda k, m: problem.objective(PoseAnalysis(k, m, converged))  # noqa: E731
-    value, (ck, cm) = jax.value_and_grad(obj, argnums=(0, 1))(k, margin)
-    grads = [_pull(pullback, (ck[c], cm[c])) for (_, pullback, _), c in zip(parts, chunks, strict=True)]
-    return value, jnp.sum(~converged), jax.tree.map(lambda *g: sum(g), *grads)
+    value, cotangent = jax.value_and_grad(obj, argnums=(0, 1))(k, margin)
+    return value, jnp.sum(~converged), _pull(pullback, cotangent)
 
 
 def analysis(problem: Problem, design: Design) -> PoseAnalysis:
     """The :class:`PoseAnalysis` of ``problem``'s poses at ``design``, solved without differentiation."""
-    d = _as_design(design)
-    parts = [_analyse(d, problem.poses[c], problem.tripod[c]) for c in _chunks(problem)]
-    return jax.tree.map(lambda *a: jnp.concatenate(a), *parts)
+    return _analyse(_as_design(design), problem.poses, problem.tripod)
 
 
 def gradient_check(problem: Problem, design: Design, rel_step: float = 1e-4) -> dict:
@@ -390,6 +357,8 @@ def optimise(problem: Problem, steps: int, *, progress=None) -> dict:
                 tl, tf, tg, tok = at(trial)
                 if tok and tl <= loss - 1e-4 * t * slope:
                     break
+            else:
+                tok = False  # no step length gave sufficient decrease: reject the step, keep the design
         else:
             trial = _move(problem, design, updates, 1.0)
             tl, tf, tg, tok = at(trial)

@@ -92,27 +92,53 @@ def singularity_approach(rho_path, params=None) -> dict:
     z = jnp.concatenate([e.q, e.lam], axis=-1)
     kkt = jax.vmap(lambda z, u: jax.jacfwd(kkt_residual, argnums=2)(MODEL, False, z, (u, params, zero_loads())))
     J = kkt(z, rho)
-    jd = jax.vmap(closed.jacobian_direct, (0, None))(rho, L)
+    jd = np.asarray(jax.vmap(closed.jacobian_direct, (0, None))(rho, L))  # norms by numpy: no batched LAPACK in jax
+    J = np.asarray(J)
     return {
         "rho": np.asarray(rho),
         "S1": np.asarray(jax.vmap(closed.S1, (0, None))(rho, L)),
         "det_A": np.asarray(jax.vmap(closed.det_A, (0, None))(rho, L)),
         "det_B": np.asarray(jax.vmap(closed.det_B, (0, None))(rho, L)),
         "z": np.asarray(e.x[:, 2]),
-        "JD_norm": np.asarray(jnp.linalg.norm(jd, ord=2, axis=(1, 2))),
-        "JD_sigma_min": np.asarray(jnp.linalg.svd(jd, compute_uv=False)[:, -1]),
-        "kkt_sigma_min": np.asarray(jnp.linalg.svd(J, compute_uv=False)[:, -1]),
+        "JD_norm": np.linalg.norm(jd, ord=2, axis=(1, 2)),
+        "JD_sigma_min": np.linalg.svd(jd, compute_uv=False)[:, -1],
+        "kkt_sigma_min": np.linalg.svd(J, compute_uv=False)[:, -1],
         "min_eig": np.asarray(e.min_reduced_hessian_eig),
         "status": np.asarray(e.status),
     }
 
 
+def _s1_resolved(rho, L) -> tuple[float, bool]:
+    """S1 (Eq. 25) at rho and whether float64 resolves its sign: |S1| must exceed the rounding error
+    of its terms, which cancel (exactly, along rho1 = rho2 = rho3, in the quartic ones)."""
+    r2, L2 = np.asarray(rho, dtype=float) ** 2, float(L) ** 2
+    terms = (2 + 3**0.5) * L2 * r2.sum() + (r2**2).sum() + r2[0] * r2[1] + r2[0] * r2[2] + r2[1] * r2[2]
+    s1 = float(closed.S1(jnp.asarray(rho, dtype=float), L))
+    return s1, abs(s1) > 64 * np.finfo(float).eps * (terms + (7 + 4 * 3**0.5) * L2**2)
+
+
 def boundary_path(rho_inside, direction, L, m: int = 8, closest: float = 1e-6) -> np.ndarray:
     """m inputs on the ray rho_inside + s * direction approaching its first S1 = 0 crossing, at
-    fractions 1 - 10^-k of the way (k = 1 .. up to ``closest``): a path towards singularity (i)."""
-    f = lambda s: float(closed.S1(jnp.asarray(rho_inside + s * np.asarray(direction)), L))  # noqa: E731
+    fractions 1 - 10^-k of the way (k = 1 .. up to ``closest``): a path towards singularity (i).
+
+    ValueError when rho_inside is not inside (S1 > 0), or when no crossing is found while S1 is
+    still resolved in float64 (along (1, 1, 1) S1 grows like rho^2 and never crosses: far out its
+    rounding error, not S1, would decide the sign)."""
+    rho_inside, direction = np.asarray(rho_inside, dtype=float), np.asarray(direction, dtype=float)
+    f = lambda s: float(closed.S1(jnp.asarray(rho_inside + s * direction), L))  # noqa: E731
+    s1, resolved = _s1_resolved(rho_inside, L)
+    if not (s1 > 0 and resolved):
+        raise ValueError(f"rho_inside={rho_inside.tolist()} is not inside the workspace (S1 = {s1:.3g} is not > 0)")
     lo, hi = 0.0, 1.0
-    while f(hi) > 0:
+    while True:
+        s1, resolved = _s1_resolved(rho_inside + hi * direction, L)
+        if not resolved:
+            raise ValueError(
+                f"no S1 = 0 crossing along direction {direction.tolist()} where float64 resolves S1 "
+                f"(searched to s = {hi:.3g})"
+            )
+        if s1 <= 0:
+            break
         hi *= 2.0
     for _ in range(200):  # bisection to the crossing
         mid = 0.5 * (lo + hi)

@@ -70,8 +70,21 @@ def _options(options: Options | None, **overrides) -> Options:
     return opts
 
 
+def _refuse_traced_throw(throw: bool, *trees) -> None:
+    """Under a transformation (jit, grad, vmap) the statuses are only known when the program runs, so
+    ``throw=True`` is refused there with a ValueError instead of being silently ignored."""
+    if throw and not all(_concrete(leaf) for leaf in jax.tree.leaves(trees)):
+        raise ValueError(
+            "throw=True cannot raise inside jax.jit, grad or vmap (the statuses are only known when the program "
+            "runs): use throw=False there and check result.status"
+        )
+
+
 def _finish(result: Equilibrium, throw: bool) -> Equilibrium:
-    if throw and _concrete(result.status):
+    """With ``throw``, raise RuntimeError naming the first failed point (:func:`_refuse_traced_throw`
+    where the statuses are traced: inputs that are constants of a jitted function)."""
+    _refuse_traced_throw(throw, result.status)
+    if throw:
         bad = np.asarray(result.status) != Status.CONVERGED
         if np.any(bad):
             code = int(np.asarray(result.status).reshape(-1)[np.argmax(bad.reshape(-1))])
@@ -114,6 +127,7 @@ def solve(
     then ramped by adaptive continuation; ``criterion`` ("exact" or "paper") decides whether loss of
     stability stops it. Differentiable (forward and reverse) in rho, every Params leaf and the loads.
     """
+    _refuse_traced_throw(throw, rho, params, forces, tripod, start)  # before tracing the solver
     rho, params, loads, shape = _prepare(rho, "rho", params, forces, tripod)
     opts = _options(options, criterion=criterion, tol=tol)
     path = start is not None
@@ -135,6 +149,7 @@ def inverse(
 ) -> Equilibrium:
     """Inverse static problem (Sec. 3.2): actuator lengths ``rho`` and equilibrium that put the
     effector at ``x`` (..., 3) under the given loads (Eqs. 14 and 16), warm-started by Eqs. 26-28."""
+    _refuse_traced_throw(throw, x, params, forces, tripod)  # before tracing the solver
     x, params, loads, shape = _prepare(x, "x", params, forces, tripod)
     opts = _options(options, criterion=criterion, tol=tol)
     return _finish(_inverse(x, params, loads, opts, chunk), throw)

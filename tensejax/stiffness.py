@@ -22,7 +22,7 @@ import numpy as np
 
 from . import statics
 from .batch import DEFAULT_CHUNK, broadcast_leaves, map_batched
-from .equilibrium import Equilibrium, Options, Status, kkt_residual
+from .equilibrium import Equilibrium, Options, Status, jacobi_eigh, kkt_matrix, linear_solve
 from .mechanisms import pups3
 from .mechanisms import pups3_closed as closed
 from .mechanisms.pups3 import Params
@@ -51,13 +51,13 @@ def node_response(model: Model, node_map, q, lam, u, params, loads) -> jax.Array
     """dc/df = G J^{-1} [G^T; 0] at one equilibrium (q, lam) of ``model`` under (u, params, loads).
 
     ``node_map(q, u) -> (n_c,)`` gives the loaded node coordinates c whose conjugate forces f enter
-    the energy as ``-f^T c``. Differentiable in every argument (through J and G).
+    the energy as ``-f^T c``. Differentiable in every argument (through J and G), forward and reverse
+    (:func:`~tensejax.equilibrium.linear_solve`, no LAPACK call: batchable and shardable).
     """
-    z = jnp.concatenate([q, lam])
-    J = jax.jacfwd(kkt_residual, argnums=2)(model, False, z, (u, params, loads))
+    _, J = kkt_matrix(model, False, jnp.concatenate([q, lam]), (u, params, loads))
     G = jax.jacfwd(node_map)(q, u)
     rhs = jnp.concatenate([G.T, jnp.zeros((model.n_constraints, G.shape[0]))])
-    return G @ jnp.linalg.solve(J, rhs)[: model.n_q]
+    return G @ linear_solve(J, rhs)[: model.n_q]
 
 
 def pups3_nodes(q, rho) -> jax.Array:
@@ -137,7 +137,9 @@ class Principal(NamedTuple):
 def principal(comp: Compliance, K) -> Principal:
     """Principal stiffnesses and directions from the eigen-decomposition of each C_ii: the direction
     of least compliance is the stiffest (e_max), the most compliant the softest (e_min)."""
-    w, v = jnp.linalg.eigh(comp.blocks)  # ascending compliance = descending stiffness
+    blocks = comp.blocks.reshape((-1, 3, 3))  # Jacobi rotations, not a batched LAPACK syevd
+    w, v = jax.vmap(lambda b: jacobi_eigh(b, vectors=True))(blocks)  # ascending compliance: descending stiffness
+    w, v = w.reshape(comp.blocks.shape[:-1]), v.reshape(comp.blocks.shape)
     directions = jnp.swapaxes(v, -1, -2)
     nodes = comp.equilibrium.nodes
     axis = nodes["C"] - nodes["A"]

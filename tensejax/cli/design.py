@@ -6,13 +6,7 @@ from .common import EXIT_NO_EQUILIBRIUM, InvalidInput, finite_float, positive_fl
 
 
 def _cmd_design(args) -> int:
-    import os
-
-    import jax
-
-    if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):  # compiling the differentiated solver dominates a run
-        jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/tensejax/xla"))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    # compiling the differentiated solver dominates a run: main() has enabled tensejax.cache for it
     from .. import design
     from ..progress import Progress
 
