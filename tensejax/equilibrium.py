@@ -515,16 +515,18 @@ def _finite(tree):
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree.leaves(tree)]))
 
 
-def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options) -> Equilibrium:
-    """Continuation from the reference equilibrium z0 to the requested parameters and loads theta;
-    ``start`` is CONVERGED where z0 exists, else the status to report (OUTSIDE_WORKSPACE, or why an
-    input path failed)."""
+def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options, a0=None) -> Equilibrium:
+    """Continuation from the reference equilibrium z0 to theta = (inputs or output, params, loads):
+    from the reference parameters and loads at the same inputs, or, with ``a0``, at the inputs (or
+    output) a0, along one straight path in all of them. ``start`` is CONVERGED where z0 exists, else
+    the status to report (OUTSIDE_WORKSPACE)."""
     ok = start == Status.CONVERGED
     stop = jax.lax.stop_gradient
     finite = _finite(theta)
     ref = model.reference(theta[1], theta[2])
     z0 = jnp.where(ok & finite, z0, jnp.nan)
-    reached = continuation(model, inverse, stop(z0), stop((theta[0], *ref)), stop(theta), opts)
+    a0 = theta[0] if a0 is None else a0
+    reached = continuation(model, inverse, stop(z0), stop((a0, *ref)), stop(theta), opts)
     t, status, it = reached.t, reached.status, reached.iterations
     status = jnp.where(ok, status, start)
     status = jnp.where(finite, status, Status.INVALID_INPUT)
@@ -535,7 +537,7 @@ def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options) -
     # neither a value nor a derivative of the other points (a gradient of a reduction stays finite).
     theta = jax.tree.map(lambda a: jnp.where(found, a, stop(a)), theta)
     _, params, loads = theta
-    theta0 = (theta[0], *model.reference(params, loads))
+    theta0 = (stop(a0), *model.reference(params, loads))
     # the last equilibrium reached lies at load factor t (1 when converged): describe and differentiate it there
     theta_t = _lerp(theta0, theta, stop(t))
     z = implicit(model, inverse, stop(reached.z), theta_t)
@@ -569,45 +571,32 @@ def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options) -
     )
 
 
-def _start_path(model: Model, inverse: bool, z0, ok, a, b, p0, l0, opts: Options):
-    """Follow the reference equilibrium z0 at a (inputs, or the output for the inverse problem) along
-    the straight path to b at the reference parameters and loads (the paper's actuator-path
-    continuation). Returns the equilibrium reached at b and why it failed where it did not get there
-    (OUTSIDE_WORKSPACE where the reference itself does not exist)."""
-    path = continuation(model, inverse, jnp.where(ok, z0, jnp.nan), (a, p0, l0), (b, p0, l0), opts)
-    return path.z, jnp.where(ok, path.status, Status.OUTSIDE_WORKSPACE)
-
-
 def solve_direct(model: Model, u, params, loads, opts: Options = Options(), u_start=None) -> Equilibrium:
     """Direct static problem (Sec. 3.1) at one input u: minimise eta over q subject to phi = 0.
 
-    Starts from the model's exact reference equilibrium at u, or, with ``u_start``, follows the
-    reference equilibrium along the straight actuator path from u_start to u (the paper's
-    continuation), then ramps gravity and loads (Sec. 3.1).
+    Starts from the model's exact reference equilibrium at u and ramps gravity and loads, or, with
+    ``u_start``, from the reference equilibrium at u_start along the straight path of the actuators
+    (the paper's actuator-path continuation) and of the loads together; ``load_factor`` is then the
+    fraction of that path reached (``rho`` the inputs reached).
     """
     p0, l0 = model.reference(params, loads)
     u0 = u if u_start is None else u_start
     q0, ok = model.warm_start(u0, params)
     z0 = jnp.concatenate([q0, multipliers(model, q0, u0, p0, l0)])
     start = jnp.where(ok, Status.CONVERGED, Status.OUTSIDE_WORKSPACE)
-    if u_start is not None:
-        z0, start = _start_path(model, False, z0, ok, u_start, u, p0, l0, opts)
-    return _equilibrium(model, False, z0, start, (u, params, loads), opts)
+    return _equilibrium(model, False, z0, start, (u, params, loads), opts, u_start)
 
 
 def solve_inverse(model: Model, x, params, loads, opts: Options = Options(), x_start=None) -> Equilibrium:
     """Inverse static problem (Sec. 3.2) at one pose x: Eq. 14 with the output constraint Eq. 16,
     unknowns (q, lambda, u), warm-started by the model's inverse (a closed form for the 3-PUPS), or,
     with ``x_start``, by following the reference equilibrium whose output is x_start along the
-    straight path of the output to x (for models without a closed-form inverse)."""
+    straight path of the output (and of the loads) to x (for models without a closed-form inverse)."""
     x0 = x if x_start is None else x_start
     u0, ok_u = model.inverse_warm_start(x0, params)
     q0, ok_q = model.warm_start(u0, params)
     p0, l0 = model.reference(params, loads)
     lam0 = multipliers(model, q0, u0, p0, l0)
     z0 = jnp.concatenate([q0, lam0, u0])
-    ok = ok_u & ok_q
-    start = jnp.where(ok, Status.CONVERGED, Status.OUTSIDE_WORKSPACE)
-    if x_start is not None:
-        z0, start = _start_path(model, True, z0, ok, x_start, x, p0, l0, opts)
-    return _equilibrium(model, True, z0, start, (x, params, loads), opts)
+    start = jnp.where(ok_u & ok_q, Status.CONVERGED, Status.OUTSIDE_WORKSPACE)
+    return _equilibrium(model, True, z0, start, (x, params, loads), opts, x_start)

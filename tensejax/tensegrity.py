@@ -375,3 +375,25 @@ def allowable_forces(
     status = np.asarray(e.status).reshape(len(v1), len(v2))
     t_max = np.where(status == Status.CONVERGED, 1.0, np.asarray(e.equilibrium.load_factor).reshape(status.shape))
     return loads.AllowableForces(v1, v2, t_max * f_max, status, criterion, resolution, f_max)
+
+
+class WorkspaceMap(NamedTuple):
+    """Equilibria over a grid of inputs: ``axes`` name -> grid values of each varied input (the others
+    stay as described); every field of ``equilibrium`` has the grid's shape (one axis per varied
+    input, in the order given); ``inside`` where the status is CONVERGED (a stable, admissible
+    equilibrium): the workspace."""
+
+    axes: dict
+    equilibrium: StructureEquilibrium
+    inside: np.ndarray
+
+
+def workspace_map(t: Tensegrity, axes: dict, *, params=None, loads=None, criterion: str | None = None) -> WorkspaceMap:
+    """Batched solves over the grid spanned by ``axes`` (input name -> 1-D values): the workspace of
+    the structure under its parameters and loads, with the effector point and a status per point."""
+    values = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in axes.items()}
+    if not values or any(v.ndim != 1 or v.size == 0 for v in values.values()):
+        raise ValueError("axes must map input names to non-empty 1-D arrays of values")
+    grids = np.meshgrid(*values.values(), indexing="ij")
+    e = solve(t, dict(zip(values, grids, strict=True)), params=params, loads=loads, criterion=criterion)
+    return WorkspaceMap(values, e, np.asarray(e.status) == Status.CONVERGED)

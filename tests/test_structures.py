@@ -288,3 +288,18 @@ def test_tripod_forces_are_the_struts_axial_forces():
     g = np.asarray(jax.grad(lambda c: f @ pups3.tripod_apex(c, L))(c))
     np.testing.assert_allclose(np.cross(g, np.asarray(T - c)), 0.0, atol=1e-12)
     np.testing.assert_allclose(g.sum(0), np.asarray(f), atol=1e-12)
+
+
+def test_workspace_map_is_the_actuator_workspace(pups3):
+    """Unloaded, the description's workspace over (rho1, rho2) at rho3 = 2 is the closed-form actuator
+    workspace S1 > 0 (Eq. 25): the input path leaves it where the equilibrium ceases to exist."""
+    r = np.array([1.0, 1.4, 1.8, 2.2, 2.6, 3.0])
+    w = tensegrity.workspace_map(pups3, {"rho1": r, "rho2": r})
+    rho = np.stack(np.meshgrid(r, r, indexing="ij") + [np.full((6, 6), 2.0)], axis=-1)
+    s1 = np.asarray(jax.vmap(jax.vmap(tj.closed.S1, (0, None)), (0, None))(jnp.asarray(rho), 0.5**0.5))
+    assert np.abs(s1).min() > 0.05  # no grid point on the boundary
+    np.testing.assert_array_equal(w.inside, s1 > 0)
+    assert w.inside.any() and not w.inside.all()
+    x = np.asarray(w.equilibrium.output)[w.inside]
+    closed = np.asarray(jax.vmap(tj.closed.direct, (0, None))(jnp.asarray(rho[w.inside]), 0.5**0.5))
+    np.testing.assert_allclose(x, closed, atol=1e-9)
