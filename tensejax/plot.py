@@ -23,6 +23,81 @@ def save(fig, path) -> None:
     plt.close(fig)
 
 
+# --- the mechanism (Secs. 2, 3.1, 3.3) ------------------------------------------------------------
+
+
+def mechanism_3d(equilibrium, *, params, tripod: bool = True, ax=None, title: str | None = None):
+    """The 3-PUPS at one equilibrium (a single point of a :class:`tensejax.Equilibrium`), with equal axis
+    scaling: base nodes A_i on their passive prismatic joints (dotted lines, Eq. 2), effector nodes C_i
+    (Eq. 4) and the effector x (Eq. 15), actuator legs A_iC_i (thick), cables C_iC_{i+1} coloured by their
+    tension 2 lambda_i L / K (colour bar from 0, a slack cable, to the largest; Eq. 40), base springs
+    A_iA_{i+1} and transversal springs A_{i+1}C_i (thin, Eq. 12) and, with ``tripod``, the tripod of struts
+    of length ``params.L`` and its apex T (Sec. 3.3). ``ax``: a 3D axes to draw into. Every line carries a
+    ``gid`` ("cable 1", "leg 2", "nodes C", ...)."""
+    import numpy as np
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    from .equilibrium import Status
+    from .mechanisms.pups3 import base_nodes, tripod_apex
+
+    a, c = np.asarray(equilibrium.nodes["A"], dtype=float), np.asarray(equilibrium.nodes["C"], dtype=float)
+    if a.shape != (3, 3):
+        raise ValueError(
+            f"mechanism_3d draws one equilibrium, got nodes of shape {a.shape}: "
+            "pick a point first, e.g. jax.tree.map(lambda v: v[i], eq)"
+        )
+    tension = np.asarray(equilibrium.cable_tension, dtype=float) / float(params.K)
+    if ax is None:
+        fig = plt.figure(figsize=(7.5, 6.5))
+        ax = fig.add_subplot(projection="3d")
+    fig = ax.get_figure()
+    nxt = (1, 2, 0)
+
+    def seg(p, q, **kw):
+        ax.plot(*np.stack([p, q]).T, **kw)
+
+    reach = 1.3 * max(np.linalg.norm(a, axis=1).max(), 0.3)
+    for i, u in enumerate(np.asarray(base_nodes(np.ones(3)))):
+        seg(0 * u, reach * u, ls=":", color="0.45", lw=1, gid=f"joint {i + 1}", label=None if i else "prismatic joints")
+    for i in range(3):
+        first = i == 0
+        seg(a[i], a[nxt[i]], color="tab:orange", lw=1, gid=f"base spring {i + 1}",
+            label="base springs $A_iA_{i+1}$" if first else None)  # fmt: skip
+        seg(a[nxt[i]], c[i], color="tab:green", lw=1, gid=f"transversal spring {i + 1}",
+            label="transversal springs $A_{i+1}C_i$" if first else None)  # fmt: skip
+        seg(a[i], c[i], color="0.25", lw=5, solid_capstyle="round", gid=f"leg {i + 1}",
+            label="actuators $A_iC_i$" if first else None)  # fmt: skip
+    cmap, norm = plt.cm.viridis, Normalize(min(0.0, tension.min()), max(tension.max(), 1e-12))
+    for i in range(3):
+        seg(c[i], c[nxt[i]], color=cmap(norm(tension[i])), lw=3, gid=f"cable {i + 1}")
+    points = [np.zeros((1, 3)), a, c, reach * np.asarray(base_nodes(np.ones(3)))]
+    if tripod:
+        apex = np.asarray(tripod_apex(c, params.L))
+        for i in range(3):
+            seg(c[i], apex, ls="--", color="0.6", lw=1, gid=f"tripod {i + 1}", label=None if i else "tripod")
+        ax.plot(*apex, "k^", ms=6, gid="apex T")
+        ax.text(*apex, "  T", fontsize=9)
+        points.append(apex[None])
+    ax.plot(*a.T, "o", color="tab:red", ms=6, gid="nodes A", label="$A_i$ (base)")
+    ax.plot(*c.T, "o", color="tab:blue", ms=6, gid="nodes C", label="$C_i$ (effector)")
+    ax.plot(*np.asarray(equilibrium.x, dtype=float), "k*", ms=9, gid="effector x", label="x (Eq. 15)")
+    for i in range(3):
+        ax.text(*a[i], f"  $A_{i + 1}$", fontsize=9)
+        ax.text(*c[i], f"  $C_{i + 1}$", fontsize=9)
+    p = np.concatenate(points)
+    centre, half = (p.max(0) + p.min(0)) / 2, 0.55 * np.ptp(p, axis=0).max()
+    ax.set(xlim=(centre[0] - half, centre[0] + half), ylim=(centre[1] - half, centre[1] + half), xlabel="x",
+           ylabel="y", zlabel="z")  # fmt: skip
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.6)
+    fig.colorbar(ScalarMappable(norm, cmap), ax=ax, shrink=0.6, pad=0.08, label="cable tension $2\\lambda_i L$ / K")
+    rho, x = np.round(np.asarray(equilibrium.rho, dtype=float), 3), np.round(np.asarray(equilibrium.x, dtype=float), 3)
+    ax.set_title(title or f"3-PUPS at $\\rho$ = {rho}, x = {x} ({Status(int(equilibrium.status)).name.lower()})")
+    return fig
+
+
 # --- stiffness (Sec. 3.4) -------------------------------------------------------------------------
 
 
