@@ -409,3 +409,86 @@ def design_history(result: dict):
     ax1.legend()
     fig.suptitle(f"verified optimum: {result['objective_final']:.4g} (from {result['objective_initial']:.4g})")
     return fig
+
+
+# --- structures of any shape (nodal model) ------------------------------------------------------
+
+
+def structure_3d(structure, equilibrium=None, *, names: bool = False, ax=None, title: str | None = None):
+    """A structure (a :class:`tensejax.structure.Structure` or a :class:`tensejax.tensegrity.Tensegrity`)
+    at one equilibrium (a single point of a :class:`tensejax.tensegrity.StructureEquilibrium`; default
+    the drawing, without forces), with equal axis scaling: bars thick, cables and springs thin, every
+    member coloured by its force (diverging colour map centred at 0, tension positive, with a colour bar),
+    slack members dashed grey (a cable or tension-only spring with force <= 0), supports drawn (fixed: a
+    filled triangle; line: a short black segment along its direction; plane: a small grey square in the
+    plane), node names with ``names``. ``ax``: a 3D axes to draw into. Every artist carries a ``gid``: the
+    member's name, ``"fixed NODE"``, ``"line NODE"``, ``"plane NODE"``, ``"nodes"``."""
+    import numpy as np
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from matplotlib.lines import Line2D
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from .equilibrium import Status
+    from .mechanisms.nodal import support_basis
+
+    s = getattr(structure, "structure", structure)
+    x = np.asarray(s.positions if equilibrium is None else equilibrium.nodes, dtype=float)
+    if x.shape != s.positions.shape:
+        raise ValueError(
+            f"structure_3d draws one equilibrium, got nodes of shape {x.shape}: "
+            "pick a point first, e.g. jax.tree.map(lambda v: v[i], eq)"
+        )
+    force = None if equilibrium is None else np.asarray(equilibrium.member_force, dtype=float)
+    if ax is None:
+        fig = plt.figure(figsize=(7.5, 6.5))
+        ax = fig.add_subplot(projection="3d")
+    fig = ax.get_figure()
+    cmap = plt.cm.coolwarm
+    top = 1.0 if force is None or not np.any(np.isfinite(force)) else max(float(np.nanmax(np.abs(force))), 1e-12)
+    norm = Normalize(-top, top)
+    for k, m in enumerate(s.members):
+        f = None if force is None else force[k]
+        slack = f is not None and (m.type == "cable" or (m.type == "spring" and m.tension_only)) and f <= 0
+        ax.plot(
+            *x[[m.i, m.j]].T,
+            color="0.4" if f is None else "0.3" if slack else cmap(norm(f)),
+            lw=5.0 if m.type == "bar" else 1.6,
+            ls="--" if slack else "-",
+            solid_capstyle="round",
+            gid=m.name,
+        )
+    size = max(float(np.ptp(x, axis=0).max()), 1e-12)
+    r = 0.06 * size
+    for name, (kind, d), p in zip(s.node_names, s.supports, x, strict=True):
+        if kind == "fixed":
+            ax.plot(*p, marker="^", ms=11, color="k", ls="none", gid=f"fixed {name}")
+        elif kind == "line":
+            ax.plot(*np.stack([p - 1.5 * r * d, p + 1.5 * r * d]).T, color="k", lw=3, gid=f"line {name}")
+        elif kind == "plane":
+            e1, e2 = support_basis(kind, d).T * r
+            square = Poly3DCollection([[p + e1 + e2, p - e1 + e2, p - e1 - e2, p + e1 - e2]], alpha=0.35)
+            square.set_facecolor("0.5")
+            square.set_gid(f"plane {name}")
+            ax.add_collection3d(square)
+    ax.plot(*x.T, "o", color="k", ms=3, gid="nodes")
+    if names:
+        for name, p in zip(s.node_names, x, strict=True):
+            ax.text(*p, f"  {name}", fontsize=9)
+    centre, half = (x.max(0) + x.min(0)) / 2, 0.55 * size + r
+    ax.set(xlim=(centre[0] - half, centre[0] + half), ylim=(centre[1] - half, centre[1] + half), xlabel="x",
+           ylabel="y", zlabel="z")  # fmt: skip
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    handles = [
+        Line2D([], [], color="0.4", lw=5.0, label="bar"),
+        Line2D([], [], color="0.4", lw=1.6, label="cable, spring"),
+        Line2D([], [], color="0.4", lw=1.6, ls="--", label="slack"),
+        Line2D([], [], color="k", marker="^", ls="none", label="fixed"),
+    ]
+    ax.legend(handles=handles, loc="upper left", fontsize=7)
+    if force is not None:
+        fig.colorbar(ScalarMappable(norm, cmap), ax=ax, shrink=0.6, pad=0.08, label="member force (tension +)")
+    where = "drawing" if equilibrium is None else Status(int(equilibrium.status)).name.lower()
+    ax.set_title(title or f"{s.name} ({where})")
+    return fig
