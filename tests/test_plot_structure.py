@@ -1,0 +1,84 @@
+"""plot.structure_3d: the drawing of a structure at an equilibrium (line widths, colours by force, slack
+members dashed, supports, equal axes). The prism is drawn at Kenner's geometry with its closed-form
+self-stress as the forces (a true equilibrium without loads), so no solver runs."""
+
+import math
+
+import numpy as np
+import pytest
+from matplotlib.colors import to_rgba
+
+from tensejax import Status, plot
+from tensejax.structure import Builder
+from tensejax.tensegrity import StructureEquilibrium
+
+
+def prism_equilibrium():
+    """Kenner's 3-prism at twist 150 deg, B0 fixed, B1 on a line, B2 on a plane; forces = the
+    self-stress (force densities bars -1, horizontal 1/sqrt 3, verticals 1) times the lengths, with the
+    tension-only bottom spring B2-B0 slack (force 0, as if its rest length were longer)."""
+    b = Builder("prism")
+    supports = ["fixed", {"line": [0.0, 1.0, 0.0]}, {"plane": [0.0, 0.0, 1.0]}]
+    for i in range(3):
+        a = 2 * math.pi * i / 3
+        b.node(f"B{i}", [math.cos(a), math.sin(a), 0.0], support=supports[i])
+    for i in range(3):
+        a = 2 * math.pi * i / 3 + math.radians(150)
+        b.node(f"T{i}", [math.cos(a), math.sin(a), 1.0])
+    for i in range(3):
+        b.bar(f"B{i}", f"T{i}", name=f"bar{i}")
+    for i in range(3):
+        b.cable(f"T{i}", f"T{(i + 1) % 3}", name=f"top{i}")
+    for i in range(3):
+        b.spring(f"B{i}", f"B{(i + 1) % 3}", stiffness=1.0, tension_only=True, name=f"bottom{i}")
+    for i in range(3):
+        b.spring(f"B{(i + 1) % 3}", f"T{i}", stiffness=1.0, name=f"vertical{i}")
+    s = b.output("T0").build()
+    x = s.positions
+    length = np.array([np.linalg.norm(x[m.j] - x[m.i]) for m in s.members])
+    force = np.repeat([-1.0, 1 / math.sqrt(3), 1 / math.sqrt(3), 1.0], 3) * length
+    force[8] = 0.0
+    out = x[3:].mean(0)
+    e = StructureEquilibrium(x, length, force, out, np.zeros(0), 0.0, np.nan, True, Status.CONVERGED, 1.0, None)
+    return s, e
+
+
+def test_structure_3d_styles():
+    s, e = prism_equilibrium()
+    fig = plot.structure_3d(s, e, names=True)
+    ax = fig.axes[0]
+    lines = {ln.get_gid(): ln for ln in ax.lines}
+    bars, strings = [lines[f"bar{i}"] for i in range(3)], [lines[f"top{i}"] for i in range(3)]
+    assert min(ln.get_linewidth() for ln in bars) > 2 * max(ln.get_linewidth() for ln in strings)
+    for ln in bars:  # compression: the blue end of the diverging map, the most compressed the darkest
+        r, _, blue, _ = to_rgba(ln.get_color())
+        assert blue > r
+    for name in ("top0", "vertical1", "bottom0"):  # tension: red
+        r, _, blue, _ = to_rgba(lines[name].get_color())
+        assert r > blue
+    assert lines["bottom2"].get_linestyle() == "--"  # slack tension-only spring
+    assert all(lines[n].get_linestyle() == "-" for n in ("bottom0", "top0", "bar0", "vertical0"))
+    # the colour bar is centred at 0 and spans the largest |force|
+    cbar = fig.axes[1]
+    lo, hi = cbar.get_ylim()
+    assert lo == pytest.approx(-hi) and hi == pytest.approx(np.max(np.abs(e.member_force)))
+    # supports: a filled triangle at the fixed node, a segment along the line, a square in the plane
+    fixed = lines["fixed B0"]
+    assert fixed.get_marker() == "^" and np.allclose(np.ravel(fixed.get_data_3d()), s.positions[0])
+    seg = np.array(lines["line B1"].get_data_3d()).T
+    assert np.allclose(np.cross(seg[1] - seg[0], [0.0, 1.0, 0.0]), 0.0) and np.allclose(seg.mean(0), s.positions[1])
+    assert [c.get_gid() for c in ax.collections if c.get_gid()] == ["plane B2"]
+    assert sorted(t.get_text().strip() for t in ax.texts) == sorted(s.node_names)
+    spans = [np.ptp(lim) for lim in (ax.get_xlim(), ax.get_ylim(), ax.get_zlim())]
+    assert np.allclose(spans, spans[0])
+    plot.plt.close(fig)
+
+
+def test_structure_3d_drawing_and_batch():
+    s, e = prism_equilibrium()
+    fig = plot.structure_3d(s)  # the drawing: no forces, no colour bar
+    members = [ln for ln in fig.axes[0].lines if ln.get_gid() in {m.name for m in s.members}]
+    assert len(fig.axes) == 1 and len(members) == 12 and all(ln.get_linestyle() == "-" for ln in members)
+    plot.plt.close(fig)
+    with pytest.raises(ValueError, match="one equilibrium"):
+        plot.structure_3d(s, e._replace(nodes=np.stack([e.nodes, e.nodes])))
