@@ -258,6 +258,8 @@ def _open(out: Path, manifest: dict, resume: bool) -> str | None:
     sweep may run."""
     out.mkdir(parents=True, exist_ok=True)
     if _write_atomic(out / "manifest.json", _json(manifest).encode(), exclusive=True):
+        for journal in out.glob("journal-*.jsonl"):  # left by a sweep whose manifest was removed: not ours
+            journal.unlink()
         return None
     there = _read_manifest(out)
     if there is None:  # removed meanwhile
@@ -350,7 +352,7 @@ def sweep(
     solver = pups3() if solver is None else solver
     if not isinstance(grid, Grid) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ValueError(f"sweep needs a tensejax.sweep.Grid and an integer chunk >= 1, got {type(grid)}, {chunk!r}")
-    chunk = int(min(chunk, grid.size))
+    chunk = int(chunk)  # not clamped to a small grid: a padded chunk costs less than compiling another shape
     n = chunk_count(grid.size, chunk)
     out = Path(out)
     manifest = {"format": FORMAT, "grid": grid.to_json(), "config": solver.config, "chunk": chunk, "chunks": n}

@@ -21,16 +21,15 @@ def _cmd_sweep(args) -> int:
     forces, tripod = loads_from(args)
     solver = sweep.pups3(params_from(args), forces=forces, tripod=tripod, criterion=args.criterion)
     grid = sweep.actuator_grid(args.rho_min, args.rho_max, args.n)
-    chunk = min(args.chunk, grid.size)
-    share = len(range(rank, sweep.chunk_count(grid.size, chunk), size))
+    share = len(range(rank, sweep.chunk_count(grid.size, args.chunk), size))
     with Progress(f"sweep {rank + 1}/{size}" if size > 1 else "sweep", share) as bar:
-        d = sweep.sweep(args.out, grid, solver, chunk=chunk, resume=args.resume, progress=bar.update)
+        d = sweep.sweep(args.out, grid, solver, chunk=args.chunk, resume=args.resume, progress=bar.update)
     if args.json:
         print_json(d)
     else:
         who = f"process {rank + 1} of {size}: " if size > 1 else ""
         print(
-            f"{who}{d['points']} points in {d['chunks']} chunks of {d['chunk']}: {d['written']} written "
+            f"{who}{d['points']} points in {d['chunks']} chunk(s) of {d['chunk']}: {d['written']} written "
             f"({d['redone']} redone), {d['skipped']} verified and skipped, {d['seconds']:.1f} s, into {d['out']}"
         )
         print("statuses: " + ", ".join(f"{k} {v}" for k, v in d["statuses"].items()))
