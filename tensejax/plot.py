@@ -423,6 +423,8 @@ def structure_3d(structure, equilibrium=None, *, names: bool = False, ax=None, t
     filled triangle; line: a short black segment along its direction; plane: a small grey square in the
     plane), node names with ``names``. ``ax``: a 3D axes to draw into. Every artist carries a ``gid``: the
     member's name, ``"fixed NODE"``, ``"line NODE"``, ``"plane NODE"``, ``"nodes"``."""
+    import textwrap
+
     import numpy as np
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
@@ -490,5 +492,5 @@ def structure_3d(structure, equilibrium=None, *, names: bool = False, ax=None, t
     if force is not None:
         fig.colorbar(ScalarMappable(norm, cmap), ax=ax, shrink=0.6, pad=0.08, label="member force (tension +)")
     where = "drawing" if equilibrium is None else Status(int(equilibrium.status)).name.lower()
-    ax.set_title(title or f"{s.name} ({where})")
+    ax.set_title(title or textwrap.fill(f"{s.name} ({where})", 80))
     return fig
