@@ -1,0 +1,198 @@
+"""The README and the guides in docs/ run as shown.
+
+- Every fenced ```python block runs, each in a fresh namespace, in a scratch folder that holds a link
+  to ``tensejax/`` (so that ``tensejax/examples/...`` paths resolve). A block preceded by the line
+  ``<!-- no-test -->`` is skipped; blocks that are not meant to run are fenced as ```text.
+- Every ``tensejax ...`` command line in a ```bash block parses with the real parser (nothing is run),
+  and every ``python script.py`` it names exists.
+- Every relative link (and its #anchor, for Markdown targets) points to something that exists.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+import shlex
+import textwrap
+import unicodedata
+from pathlib import Path
+from typing import NamedTuple
+
+import pytest
+
+from tensejax.cli import build_parser
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+
+# Pages whose ```python blocks are not run yet, with the reason (their commands and links are still
+# checked). Empty it once they pass.
+NOT_RUN: dict[str, str] = {}
+
+SHELLS = {"bash", "sh", "shell", "console"}
+NO_TEST = "<!-- no-test -->"
+
+
+class Block(NamedTuple):
+    page: Path
+    line: int  # 1-based line of the opening fence
+    lang: str
+    code: str
+    skip: bool
+
+
+def blocks(page: Path) -> list[Block]:
+    """The fenced code blocks of a Markdown page (fences may be indented, e.g. inside a list)."""
+    found, lines = [], page.read_text(encoding="utf-8").splitlines()
+    i = 0
+    while i < len(lines):
+        m = re.match(r"^(\s*)(`{3,})\s*([\w+-]*)", lines[i])
+        if not m:
+            i += 1
+            continue
+        indent, fence, lang = m.groups()
+        prev = next((lines[k].strip() for k in range(i - 1, -1, -1) if lines[k].strip()), "")
+        end = i + 1
+        while end < len(lines) and not lines[end].strip().startswith(fence):
+            end += 1
+        body = "\n".join(line[len(indent) :] if line.startswith(indent) else line for line in lines[i + 1 : end])
+        found.append(Block(page, i + 1, lang.lower(), textwrap.dedent(body), prev == NO_TEST))
+        i = end + 1
+    return found
+
+
+def _id(b: Block) -> str:
+    return f"{b.page.relative_to(ROOT)}:{b.line}"
+
+
+ALL = [b for page in PAGES for b in blocks(page)]
+PYTHON = [b for b in ALL if b.lang == "python"]
+SHELL = [b for b in ALL if b.lang in SHELLS]
+
+
+# --- Python blocks --------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def scratch(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("docs")
+    (folder / "tensejax").symlink_to(ROOT / "tensejax", target_is_directory=True)
+    return folder
+
+
+@pytest.mark.parametrize("block", PYTHON, ids=_id)
+def test_python_block_runs(block: Block, scratch, monkeypatch):
+    page = str(block.page.relative_to(ROOT))
+    if block.skip:
+        pytest.skip(f"marked {NO_TEST}")
+    if page in NOT_RUN:
+        pytest.skip(f"{page} is in NOT_RUN: {NOT_RUN[page]}")
+    monkeypatch.chdir(scratch)
+    code = compile(block.code, _id(block), "exec")
+    with contextlib.redirect_stdout(io.StringIO()):
+        exec(code, {"__name__": "__main__"})  # a fresh namespace per block
+
+
+# --- shell blocks: command lines parse ------------------------------------------------------------
+
+
+def commands(code: str) -> list[list[str]]:
+    """The simple commands of a shell block: continuation lines joined, a ``$ `` prompt dropped,
+    comments removed, split at ``&&``, ``||``, ``;`` and ``|``, leading ``VAR=value`` assignments
+    and redirections dropped."""
+    out = []
+    for line in code.replace("\\\n", " ").splitlines():
+        line = line.strip()
+        line = line[2:] if line.startswith("$ ") else line
+        if not line or line.startswith("#"):
+            continue
+        lexer = shlex.shlex(line, posix=True, punctuation_chars="|&;<>")
+        lexer.whitespace_split = True
+        lexer.commenters = "#"
+        cmd: list[str] = []
+        tokens = list(lexer)
+        k = 0
+        while k < len(tokens):
+            t = tokens[k]
+            if t and set(t) <= set("|&;"):
+                out.append(cmd)
+                cmd = []
+            elif t and set(t) <= set("<>"):
+                k += 1  # the redirection's target
+            elif not cmd and re.match(r"^[A-Za-z_][A-Za-z0-9_]*=", t):
+                pass  # an environment assignment before the command
+            else:
+                cmd.append(t)
+            k += 1
+        out.append(cmd)
+    return [c for c in out if c]
+
+
+@pytest.mark.parametrize("block", SHELL, ids=_id)
+def test_shell_commands_parse(block: Block):
+    parser = build_parser()
+    for cmd in commands(block.code):
+        if cmd[0] == "tensejax":
+            try:
+                parser.parse_args(cmd[1:])
+            except SystemExit as done:
+                assert done.code == 0, f"{_id(block)}: `{shlex.join(cmd)}` does not parse"
+        elif cmd[0] == "python" and len(cmd) > 1 and cmd[1].endswith(".py"):
+            assert (ROOT / cmd[1]).is_file(), f"{_id(block)}: {cmd[1]} does not exist"
+
+
+def test_commands_are_found():
+    """The extraction sees the README's Quickstart (a guard against a parser that finds nothing)."""
+    found = [c for b in SHELL if b.page.name == "README.md" for c in commands(b.code)]
+    assert ["tensejax", "reproduce", "--out", "reproduce-out"] in found
+    assert ["python", "-m", "pytest"] in found
+
+
+# --- links ----------------------------------------------------------------------------------------
+
+
+def slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    text = re.sub(r"`|\*\*|\*|_(?=\w)|(?<=\w)_", "", heading.strip().lower())
+    keep = "".join(c for c in text if c in " -_" or unicodedata.category(c)[0] in "LN")
+    return keep.replace(" ", "-")
+
+
+def anchors(page: Path) -> set[str]:
+    text = _prose(page.read_text(encoding="utf-8"))
+    return {slug(m.group(1)) for m in re.finditer(r"^#{1,6}\s+(.+?)\s*#*\s*$", text, re.M)}
+
+
+def _prose(text: str) -> str:
+    """The page without its fenced code blocks (links and headings inside them do not count)."""
+    return re.sub(r"^\s*(`{3,}).*?^\s*\1\s*$", "", text, flags=re.M | re.S)
+
+
+LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_relative_links_exist(page: Path):
+    text = re.sub(r"`[^`\n]*`", "", _prose(page.read_text(encoding="utf-8")))
+    broken = []
+    for target in LINK.findall(text):
+        if re.match(r"^[a-z][a-z0-9+.-]*:", target):  # http:, https:, mailto:
+            continue
+        path, _, anchor = target.partition("#")
+        dest = (page.parent / path).resolve() if path else page
+        if not dest.exists():
+            broken.append(target)
+        elif anchor and dest.suffix == ".md" and anchor not in anchors(dest):
+            broken.append(target)
+    assert not broken, f"{page.relative_to(ROOT)}: broken links {broken}"
+
+
+def test_every_guide_is_linked_from_the_readme():
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    missing = [p.name for p in sorted((ROOT / "docs").glob("*.md")) if f"docs/{p.name}" not in readme]
+    assert not missing, f"README.md does not link {missing}"
+
+
+def test_readme_is_short():
+    assert len((ROOT / "README.md").read_text(encoding="utf-8").splitlines()) <= 250
