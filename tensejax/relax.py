@@ -9,8 +9,9 @@ Two phases, both inside one ``jit``/``vmap``-able program with a status per poin
    they are Newton steps). Between subproblems ``lambda += mu phi``, and mu grows tenfold when
    the constraint violation did not fall fourfold. Descent on L_A is what makes it global: it goes to
    a local minimum of the energy on the constraint manifold, not to a saddle.
-2. Newton on the KKT system (Eq. 14) from where phase 1 stopped, to the engine's tolerance; the
-   equilibrium is then checked as every other (reduced Hessian, cable and bar signs).
+2. Newton on the KKT system (Eq. 14) from the positions phase 1 reached and their least-squares
+   multipliers, to the engine's tolerance; the equilibrium is then checked as every other (reduced
+   Hessian, cable and bar signs).
 
 Scales (for the tolerances): ``ell`` the mean member length, ``k`` the mean spring stiffness.
 """
@@ -22,7 +23,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .equilibrium import Options, Status, _check, kkt_residual, linearise, lu_solve
+from .equilibrium import Options, Status, _check, kkt_residual, linearise, lu_solve, multipliers
 from .model import Model
 
 
@@ -122,7 +123,10 @@ def relax(
         r = jnp.max(jnp.abs(kkt_residual(model, False, c[0], theta)))
         return (r > opts.tol) & (c[1] < newton_steps) & jnp.isfinite(r)
 
-    z, it = jax.lax.while_loop(going, newton, (jnp.concatenate([s.q, s.lam]), 0))
+    # the multipliers of the augmented Lagrangian can be far off where the penalty grew large: start
+    # Newton from the least-squares multipliers at the positions reached instead
+    lam = multipliers(model, s.q, u, params, loads)
+    z, it = jax.lax.while_loop(going, newton, (jnp.concatenate([s.q, lam]), 0))
     F, J, _ = linearise(model, False, z, theta, theta, 0.0, with_t=False)
     residual = jnp.max(jnp.abs(F))
     status = _check(model, False, opts.criterion, z, theta, J)
