@@ -1,0 +1,86 @@
+"""``tensejax modes``: natural frequencies and mode shapes of small vibrations about an equilibrium."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .common import (
+    EXIT_NO_EQUILIBRIUM,
+    InvalidInput,
+    add_params,
+    finite_float,
+    loads_from,
+    params_from,
+    positive_float,
+    print_json,
+)
+
+
+def _cmd_modes(args) -> int:
+    from .. import vibrations
+    from ..equilibrium import Status
+
+    params = params_from(args)
+    if args.payload < 0:
+        raise InvalidInput("--payload must be >= 0")
+    if params.m <= 0:
+        raise InvalidInput(
+            "small vibrations need --m > 0: with massless actuators the mass matrix is singular "
+            "(a payload alone moves only the tripod apex, 3 of the 6 degrees of freedom)"
+        )
+    forces, tripod = loads_from(args)
+    r = vibrations.modes(
+        np.asarray(args.rho), params, forces=forces, tripod=tripod, payload=args.payload, criterion=args.criterion
+    )
+    status = Status(int(r.status))
+    d = {
+        "status": status.name.lower(),
+        "message": status.message,
+        "frequencies_hz": r.frequencies_hz,
+        "omega": r.omega,
+        "modes": r.modes,
+        "x": r.equilibrium.x,
+    }
+    if args.plot:
+        from .. import plot
+
+        if status != Status.CONVERGED:
+            raise InvalidInput(f"no stable equilibrium to draw ({d['status']})")
+        plot.save(plot.mode_shapes(r, params.L), args.plot)
+    if args.json:
+        print_json(d)
+    elif status == Status.CONVERGED:
+        print("  #   f (Hz)      omega (rad/s)")
+        for k, (f, w) in enumerate(zip(np.asarray(r.frequencies_hz), np.asarray(r.omega), strict=True), 1):
+            print(f"{k:3d}   {f:<11.6g} {w:.6g}")
+    else:
+        print(f"{d['status']}: {d['message']}")
+    return 0 if status == Status.CONVERGED else EXIT_NO_EQUILIBRIUM
+
+
+def add_modes(sub) -> None:
+    p = sub.add_parser(
+        "modes",
+        help="natural frequencies and mode shapes of small vibrations about an equilibrium",
+        description="Small vibrations (beyond the paper): about the equilibrium of `tensejax solve` at actuator "
+        "lengths rho (held fixed), the generalised eigenproblem Z^T H Z v = omega^2 Z^T M Z v on the tangent space "
+        "of the cable constraints (H = d2 eta/dq2, Z a basis of null(d phi/dq)). Mass model: each actuator's "
+        "sleeve and core are uniform thin rods of mass --m and length --Lp (the sleeve from A_i along e_i, the "
+        "core ending at C_i); cables, springs and tripod massless; --payload a point mass at the tripod apex, "
+        "whose weight joins the loads. Units: those of K, m and the lengths (N/m, kg, m give rad/s). JSON keys: "
+        "status, message, frequencies_hz (ascending), omega (rad/s), modes (one vector in q per frequency, unit "
+        "modal mass), x. Exit 0: stable equilibrium; 3: none (the status says why); 2: invalid input (--m must "
+        "be > 0).",
+    )
+    p.add_argument(
+        "--rho", nargs=3, type=positive_float, required=True, metavar=("R1", "R2", "R3"),
+        help="actuator lengths rho_1..rho_3",
+    )  # fmt: skip
+    add_params(p)
+    p.add_argument("--payload", type=finite_float, default=0.0, help="point mass at the tripod apex (default 0)")
+    p.add_argument(
+        "--criterion", choices=["exact", "paper"], default="exact", help="stability criterion (default exact)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="FILE", help="draw the mode shapes in 3D to FILE (png, pdf, svg)")
+    p.set_defaults(run=_cmd_modes)
