@@ -28,6 +28,7 @@ import numpy as np
 
 from . import structure as description
 from .mechanisms.nodal import support_basis
+from .tensegrity import Tensegrity
 
 RTOL = 1e-8
 """Default rank tolerance, relative to the largest singular value. A geometry that comes from an
@@ -55,7 +56,7 @@ class SelfStress(NamedTuple):
 def _structure(s) -> description.Structure:
     if isinstance(s, description.Structure):
         return s
-    if hasattr(s, "layout") and hasattr(s, "z_ref"):  # a tensegrity.Tensegrity
+    if isinstance(s, Tensegrity):
         return s.structure
     return description.from_dict(s) if isinstance(s, dict) else description.load(s)
 

@@ -190,15 +190,7 @@ def _twist(x: np.ndarray, n: int) -> np.ndarray:
     return (np.arctan2(top[:, 1], top[:, 0]) - np.arctan2(x[:n, 1], x[:n, 0])) % (2 * math.pi)
 
 
-@pytest.mark.parametrize(
-    "n",
-    [
-        3,
-        4,
-        pytest.param(5, marks=pytest.mark.xfail(strict=True, reason="relax: phase 1 stalls at |grad| 1.7e-9 (traced)")),
-        6,
-    ],
-)
+@pytest.mark.parametrize("n", [3, 4, 5, 6])
 def test_kenner_examples_reach_kenner_twist(n):
     """The shipped examples (drawn at 120 degrees) relax to the twist pi/2 + pi/n (one prepare each,
     ~10 s of compile); there the equilibrium's force densities are the structure's one self-stress."""
@@ -209,7 +201,7 @@ def test_kenner_examples_reach_kenner_twist(n):
     np.testing.assert_allclose(_twist(x, n), math.pi / 2 + math.pi / n, atol=1e-8)
     force = np.asarray(nodal.member_forces(t.layout, q, t.z_ref[t.layout.n_q :], t.inputs, t.params))
     density = force / np.asarray(nodal.member_lengths(t.layout, x))
-    r = selfstress(t.structure, x)
+    r = selfstress(t, x)  # a Tensegrity: its structure
     assert (r.self_stress_states, r.mechanisms) == (1, 1)
     np.testing.assert_allclose(r.states[0], density / np.max(np.abs(density)), atol=1e-8)
 
@@ -218,17 +210,22 @@ def test_snelson_x_example():
     """Snelson's X (planar, supports remove the rigid motions): one self-stress at the drawn square and
     no mechanism; with the bar N1-N3 of length a the equilibrium is the rhombus of diagonals a and
     sqrt 2 (perimeter springs k = 1, rest length 0.5: sides sqrt(a^2 + 2) / 2), the bars pushing with
-    T a / l and T sqrt 2 / l, T = l - 0.5 the springs' tension."""
+    T a / l and T sqrt 2 / l, T = l - 0.5 the springs' tension. Two prepares (no solve: a cheaper
+    compile), the second one relaxing the square drawing with a = 1.2."""
     t = tensegrity.prepare(EXAMPLES / "snelson_x.json")
     assert t.status == Status.CONVERGED
-    r = selfstress(t.structure)
+    r = selfstress(t, t.structure.positions)
     assert (r.self_stress_states, r.mechanisms, r.rigid_motions) == (1, 0, 0)
     np.testing.assert_allclose(r.states[0], [-1, -1, 1, 1, 1, 1], atol=1e-12)
-    a = np.array([1.2, 1.6])
-    e = tensegrity.solve(t, {"ell": a})
-    side = np.sqrt(a**2 + 2) / 2
+    d = t.structure.to_dict()
+    d["inputs"]["ell"] = a = 1.2
+    t = tensegrity.prepare(d)
+    assert t.status == Status.CONVERGED
+    q = t.z_ref[: t.layout.n_q]
+    x = nodal.positions(t.layout, q)
+    side = math.sqrt(a**2 + 2) / 2
     tension = side - 0.5
-    assert np.all(np.asarray(e.status) == Status.CONVERGED) and np.all(np.asarray(e.stable))
-    np.testing.assert_allclose(e.member_length[:, 2:], np.repeat(side[:, None], 4, axis=1), atol=1e-9)
-    expected = np.stack([-tension * a / side, -tension * math.sqrt(2) / side, *[tension] * 4], axis=1)
-    np.testing.assert_allclose(e.member_force, expected, atol=1e-9)
+    np.testing.assert_allclose(nodal.member_lengths(t.layout, x)[2:], side, atol=1e-9)
+    force = nodal.member_forces(t.layout, q, t.z_ref[t.layout.n_q :], t.inputs, t.params)
+    expected = [-tension * a / side, -tension * math.sqrt(2) / side, *[tension] * 4]
+    np.testing.assert_allclose(force, expected, atol=1e-9)
