@@ -7,7 +7,8 @@ Two phases, both inside one ``jit``/``vmap``-able program with a status per poin
    ``(H + tau I) dq = -grad L_A`` accepted only when they lower L_A (tau shrinks after a success and
    grows after a failure, so far from a minimum the steps are short gradient steps and near one
    they are Newton steps). Between subproblems ``lambda += mu phi``, and mu grows tenfold when
-   the constraint violation did not fall fourfold. Descent on L_A is what makes it global: it goes to
+   the constraint violation did not fall fourfold (unless it is within the hand-over tolerance).
+   Descent on L_A is what makes it global: it goes to
    a local minimum of the energy on the constraint manifold, not to a saddle.
 2. Newton on the KKT system (Eq. 14) from the positions phase 1 reached and their least-squares
    multipliers, to the engine's tolerance; the equilibrium is then checked as every other (reduced
@@ -69,8 +70,10 @@ def relax(
         phi = model.constraints(q, u, params)
         return model.energy(q, u, params, loads) + lam @ phi + 0.5 * mu * phi @ phi
 
-    grad_tol = 1e-9 * k * ell
-    phi_tol = 1e-9 * ell**2
+    # hand-over to Newton, which converges quadratically from there: near the minimum a step can lower
+    # L_A by less than float64 resolves, so tighter tolerances would be met by chance only
+    grad_tol = 1e-7 * k * ell
+    phi_tol = 1e-8 * ell**2
 
     def body(s: _State) -> _State:
         value, g = jax.value_and_grad(aug)(s.q, s.lam, s.mu)
@@ -80,7 +83,7 @@ def relax(
         solved = (jnp.max(jnp.abs(g)) <= grad_tol) | (s.k >= sub_steps)
         # a subproblem solved: update the multipliers (and the penalty if the violation did not fall)
         lam = jnp.where(solved, s.lam + s.mu * phi, s.lam)
-        mu = jnp.where(solved & (violation > 0.25 * s.violation), 10.0 * s.mu, s.mu)
+        mu = jnp.where(solved & (violation > 0.25 * s.violation) & (violation > phi_tol), 10.0 * s.mu, s.mu)
         finished = solved & (violation <= phi_tol) & (jnp.max(jnp.abs(g)) <= grad_tol)
         # otherwise a Levenberg-Marquardt step, kept if it lowers L_A
         dq = lu_solve(H + s.tau * jnp.eye(n), -g[:, None])[:, 0]

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import loads
+from . import loads, vibrations
 from . import structure as description
 from .batch import DEFAULT_CHUNK, broadcast_leaves, map_batched
 from .equilibrium import (
@@ -397,3 +397,46 @@ def workspace_map(t: Tensegrity, axes: dict, *, params=None, loads=None, criteri
     grids = np.meshgrid(*values.values(), indexing="ij")
     e = solve(t, dict(zip(values, grids, strict=True)), params=params, loads=loads, criterion=criterion)
     return WorkspaceMap(values, e, np.asarray(e.status) == Status.CONVERGED)
+
+
+@partial(jax.jit, static_argnames=("t",))
+def _modes(t: Tensegrity, e: Equilibrium, params, loads, rods):
+    def one(q, lam, u, p, f, rods):
+        mass = lambda q, u, p: nodal.mass_matrix(t.layout, u, p, rods)  # noqa: E731
+        return vibrations.natural_modes(t.model, mass, q, lam, u, p, f)
+
+    shape = e.status.shape
+    return map_batched(one, (e.q, e.lam, e.rho, params, loads, rods), shape)
+
+
+def modes(
+    t: Tensegrity, inputs=None, *, params=None, loads=None, rod_masses=None, criterion: str | None = None
+) -> vibrations.Modes:
+    """Small vibrations of a structure about its equilibria at ``inputs`` (as :func:`solve`): natural
+    frequencies and mode shapes (in q) from Z^T H Z v = omega^2 Z^T M Z v on the tangent space of the
+    bars and cables (:func:`tensejax.vibrations.natural_modes`), M from the node masses and, with
+    ``rod_masses`` (member name -> mass), members as uniform thin rods. M must be positive definite on
+    the tangent space (every moving node carries mass or is carried by a massive rod): elsewhere the
+    frequencies are NaN and the status INVALID_INPUT."""
+    rods = np.zeros(len(t.structure.members))
+    for name, m in (rod_masses or {}).items():
+        if not (np.isfinite(m) and m >= 0):
+            raise ValueError(f"rod mass of member {name!r} must be a finite mass >= 0, got {m}")
+        rods[t.structure.member(name)] = m
+    eq = solve(t, inputs, params=params, loads=loads, criterion=criterion)
+    e = eq.equilibrium
+    u, p, f, shape = _broadcast(t, e.rho, params, node_loads(t, loads))
+    w2, shapes = _modes(t, e, p, f, jnp.broadcast_to(jnp.asarray(rods), shape + rods.shape))
+    ok = e.status == Status.CONVERGED
+    massive = jnp.all(jnp.isfinite(w2), axis=-1)
+    stable = ok & massive & jnp.all(w2 > 0, axis=-1)
+    omega = jnp.where(stable[..., None], jnp.sqrt(jnp.where(stable[..., None], w2, 1.0)), jnp.nan)
+    status = jnp.where(ok & ~massive, Status.INVALID_INPUT, jnp.where(ok & ~stable, Status.UNSTABLE, e.status))
+    return vibrations.Modes(
+        jnp.where(ok[..., None], w2, jnp.nan),
+        omega,
+        omega / (2 * np.pi),
+        jnp.where(stable[..., None, None], shapes, jnp.nan),
+        status.astype(jnp.int32),
+        e,
+    )

@@ -295,7 +295,7 @@ def test_workspace_map_is_the_actuator_workspace(pups3):
     workspace S1 > 0 (Eq. 25): the input path leaves it where the equilibrium ceases to exist."""
     r = np.array([1.0, 1.4, 1.8, 2.2, 2.6, 3.0])
     w = tensegrity.workspace_map(pups3, {"rho1": r, "rho2": r})
-    rho = np.stack(np.meshgrid(r, r, indexing="ij") + [np.full((6, 6), 2.0)], axis=-1)
+    rho = np.stack([*np.meshgrid(r, r, indexing="ij"), np.full((6, 6), 2.0)], axis=-1)
     s1 = np.asarray(jax.vmap(jax.vmap(tj.closed.S1, (0, None)), (0, None))(jnp.asarray(rho), 0.5**0.5))
     assert np.abs(s1).min() > 0.05  # no grid point on the boundary
     np.testing.assert_array_equal(w.inside, s1 > 0)
@@ -303,3 +303,38 @@ def test_workspace_map_is_the_actuator_workspace(pups3):
     x = np.asarray(w.equilibrium.output)[w.inside]
     closed = np.asarray(jax.vmap(tj.closed.direct, (0, None))(jnp.asarray(rho[w.inside]), 0.5**0.5))
     np.testing.assert_allclose(x, closed, atol=1e-9)
+
+
+def test_structure_modes_against_independent_models():
+    """Small vibrations of structures: the spring column's one frequency is sqrt((k1 + k2) / m); the
+    two-bar truss's (C on a circle about A) is E''(theta) / (m a^2) of its energy along the circle,
+    by central differences in numpy."""
+    col = tensegrity.modes(tensegrity.prepare(spring_column()))
+    assert int(col.status) == CONVERGED
+    np.testing.assert_allclose(np.asarray(col.omega), [np.sqrt(3.0 / 0.1)], rtol=1e-10)
+    t = tensegrity.prepare(two_bar())
+    r = tensegrity.modes(t)
+    e = tensegrity.solve(t)
+    c = np.asarray(e.nodes)[2]
+    a, m, k, l0 = 1.4, 0.1, 1.5, 0.5
+    theta0 = np.arctan2(c[2], c[0])
+
+    def energy(theta):
+        x = a * np.array([np.cos(theta), 0.0, np.sin(theta)])
+        return 0.5 * k * (np.linalg.norm(x - [2, 0, 0]) - l0) ** 2 + m * G * x[2] - np.dot([0.3, 0, -0.2], x)
+
+    h = 1e-4
+    d2 = (energy(theta0 + h) - 2 * energy(theta0) + energy(theta0 - h)) / h**2
+    np.testing.assert_allclose(np.asarray(r.omega2), [d2 / (m * a**2)], rtol=1e-6)
+
+
+def test_allowable_forces_at_the_tripod_apex_match_hand_model(pups3):
+    """The allowable set at node T of the description equals the hand model's (Sec. 3.3, Fig. 5) on a
+    coarse grid of directions, to the bracketing resolution, with the same limiting condition."""
+    from tensejax import loads
+
+    v1, v2 = loads.default_grid(6, 3)
+    hand = loads.allowable_forces((2.0, 2.0, 2.0), v1=v1, v2=v2, f_max=5.0, resolution=1e-3)
+    ours = tensegrity.allowable_forces(pups3, "T", v1=v1, v2=v2, f_max=5.0, resolution=1e-3)
+    np.testing.assert_allclose(ours.max_force, hand.max_force, atol=2e-3)
+    np.testing.assert_array_equal(ours.reason, hand.reason)

@@ -65,7 +65,7 @@ def _cmd_structure_stiffness(args) -> int:
         raise InvalidInput(f"--node: unknown node {args.node!r} (nodes: {', '.join(t.structure.node_names)})")
     r = tensegrity.compliance(t, args.node, inputs, loads=loads)
     status = Status(int(r.status))
-    c = np.asarray(r.compliance)
+    c = np.asarray(r.blocks[0])
     w, v = np.linalg.eigh(c) if status == Status.CONVERGED else (np.full(3, np.nan), np.full((3, 3), np.nan))
     d = {
         "method": "exact",

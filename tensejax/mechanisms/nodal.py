@@ -235,3 +235,20 @@ def model(lay: Layout, q_ref=None, u_ref=None, params_ref=None, loads_ref=None) 
         },
         admissible=lambda lam, force: admissible(lay, lam, force),
     )
+
+
+def mass_matrix(lay: Layout, u, params: StructureParams, rods=None) -> jax.Array:
+    """Mass matrix in q (constant: the coordinates are linear in q): point masses ``m_k`` at the nodes
+    and, with ``rods`` (one mass per member, 0 for none), members as uniform thin rods, whose kinetic
+    energy (m/6)(|v_i|^2 + v_i.v_j + |v_j|^2) gives the blocks m/3 I, m/6 I on their two nodes."""
+    p = resolve(lay, u, params)
+    n = len(lay.structure.node_names)
+    nodes = jnp.diag(jnp.repeat(p.mass, 3))
+    if rods is not None:
+        ends = np.array([[m.i, m.j] for m in lay.structure.members], dtype=int).reshape(-1, 2)
+        W = jnp.zeros((n, n))
+        W = W.at[ends[:, 0], ends[:, 0]].add(rods / 3.0).at[ends[:, 1], ends[:, 1]].add(rods / 3.0)
+        W = W.at[ends[:, 0], ends[:, 1]].add(rods / 6.0).at[ends[:, 1], ends[:, 0]].add(rods / 6.0)
+        nodes = nodes + jnp.kron(W, jnp.eye(3))
+    T = jnp.asarray(lay.T)
+    return T.T @ nodes @ T
