@@ -338,3 +338,14 @@ def test_allowable_forces_at_the_tripod_apex_match_hand_model(pups3):
     ours = tensegrity.allowable_forces(pups3, "T", v1=v1, v2=v2, f_max=5.0, resolution=1e-3)
     np.testing.assert_allclose(ours.max_force, hand.max_force, atol=2e-3)
     np.testing.assert_array_equal(ours.reason, hand.reason)
+
+
+def test_cli_modes_structure(tmp_path, capsys):
+    """`tensejax modes --structure` prints the 3-PUPS command's keys; the column's frequency is
+    sqrt((k1 + k2) / m) / 2 pi."""
+    path = tmp_path / "column.json"
+    path.write_text(json.dumps(spring_column().to_dict()))
+    assert run(["modes", "--structure", str(path), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert {"status", "frequencies_hz", "omega", "modes"} <= set(d)
+    np.testing.assert_allclose(d["frequencies_hz"], [np.sqrt(30.0) / (2 * np.pi)], rtol=1e-10)

@@ -8,18 +8,46 @@ from .common import (
     EXIT_NO_EQUILIBRIUM,
     InvalidInput,
     add_params,
+    add_structure,
     finite_float,
     loads_from,
     params_from,
     positive_float,
     print_json,
+    structure_from,
 )
+
+
+def _cmd_structure_modes(args) -> int:
+    """``tensejax modes --structure FILE``: the same keys for a described structure (node masses)."""
+    from .. import tensegrity
+    from ..equilibrium import Status
+
+    if args.rho is not None:
+        raise InvalidInput("--rho is for the 3-PUPS; a structure takes --input NAME=VALUE")
+    t, inputs, loads = structure_from(args)
+    r = tensegrity.modes(t, inputs, loads=loads, criterion=args.criterion)
+    status = Status(int(r.status))
+    d = {
+        "status": status.name.lower(),
+        "message": status.message,
+        "frequencies_hz": r.frequencies_hz,
+        "omega": r.omega,
+        "modes": r.modes,
+        "output": r.equilibrium.x,
+    }
+    print_json(d) if args.json else print(f"{d['status']}: frequencies (Hz) {np.asarray(r.frequencies_hz)}")
+    return 0 if status == Status.CONVERGED else EXIT_NO_EQUILIBRIUM
 
 
 def _cmd_modes(args) -> int:
     from .. import vibrations
     from ..equilibrium import Status
 
+    if args.structure:
+        return _cmd_structure_modes(args)
+    if args.rho is None:
+        raise InvalidInput("give --rho R1 R2 R3 (the 3-PUPS) or --structure FILE")
     params = params_from(args)
     if args.payload < 0:
         raise InvalidInput("--payload must be >= 0")
@@ -70,13 +98,15 @@ def add_modes(sub) -> None:
         "whose weight joins the loads. Units: those of K, m and the lengths (N/m, kg, m give rad/s). JSON keys: "
         "status, message, frequencies_hz (ascending), omega (rad/s), modes (one vector in q per frequency, unit "
         "modal mass), x. Exit 0: stable equilibrium; 3: none (the status says why); 2: invalid input (--m must "
-        "be > 0).",
+        "be > 0). With --structure FILE: the same keys for a described structure about its equilibrium at "
+        "--input NAME=VALUE, point masses from its 'masses' (status invalid_input where they leave a moving "
+        "node massless); modes in its free coordinates.",
     )
     p.add_argument(
-        "--rho", nargs=3, type=positive_float, required=True, metavar=("R1", "R2", "R3"),
-        help="actuator lengths rho_1..rho_3",
-    )  # fmt: skip
+        "--rho", nargs=3, type=positive_float, metavar=("R1", "R2", "R3"), help="actuator lengths rho_1..rho_3"
+    )
     add_params(p)
+    add_structure(p)
     p.add_argument("--payload", type=finite_float, default=0.0, help="point mass at the tripod apex (default 0)")
     p.add_argument(
         "--criterion", choices=["exact", "paper"], default="exact", help="stability criterion (default exact)"
