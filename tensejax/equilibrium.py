@@ -65,7 +65,8 @@ class Options(NamedTuple):
     increment_steps: Newton iterations allowed per continuation increment before it is halved.
     max_step: largest infinity-norm Newton step (keeps the iteration on its branch).
     min_increment: smallest load-factor increment before continuation gives up (fold resolution).
-    max_correction: largest corrector move in q away from the predictor before a step counts as a jump.
+    max_correction: largest corrector move in q away from the predictor before a step counts as a jump
+        (0.3 let a whole-load increment land past a fold on another branch; docs/reliability.md).
     max_trips: cap on the total number of Newton iterations and continuation decisions per point.
     broyden_steps: quasi-Newton iterations allowed to the first attempt, the whole load in one
         increment (:func:`first_increment`); a point it does not settle goes through adaptive continuation.
@@ -77,7 +78,7 @@ class Options(NamedTuple):
     increment_steps: int = 8
     max_step: float = 0.5
     min_increment: float = 1e-4
-    max_correction: float = 0.3
+    max_correction: float = 0.05
     max_trips: int = 400
     broyden_steps: int = 16
     criterion: str = "exact"
