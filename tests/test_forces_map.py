@@ -12,9 +12,9 @@ import jax
 import numpy as np
 import pytest
 
-from tensejax import Params
+from tensejax import Params, inverse
 from tensejax.cli import run
-from tensejax.loads import force_map
+from tensejax.loads import DOWN, SMOOTH_LIMITS, allowable_forces, force_map, limit_load
 from tensejax.mechanisms import pups3_closed as closed
 
 Z = 2.0
@@ -97,3 +97,25 @@ def test_cli_map_json_and_plot(tmp_path, capsys):
 def test_cli_map_invalid_input_exits_2(argv, capsys):
     assert run(argv) == 2
     assert capsys.readouterr().err.startswith("error:")
+
+
+def test_payload_is_differentiable_in_L():
+    """The payload at one pose as a smooth root (``limit_load``: Newton on the KKT system extended by the
+    limiting condition, here a fold: the reduced Hessian's determinant), differentiated through the inverse
+    statics to the pose and jax.lax.custom_root, against central differences of the same root (h = 1e-5:
+    truncation ~h^2, the roots converged to ~1e-12). Its value lies in the bracket of allowable_forces."""
+    x = np.array([1.1133576903, 0.0, Z])  # a pose of the 3 x 3 map; its payload limit is a fold
+    rho = np.asarray(jax.vmap(closed.inverse, (0, None))(x[None], Params().L))[0]
+    r = allowable_forces(rho, Params(), v1=[0.0], v2=[-np.pi / 2])
+    reason, guess = int(r.status[0, 0]), float(r.max_force[0, 0])
+    assert reason in SMOOTH_LIMITS
+
+    def payload(L):
+        p = Params(L=L)
+        return limit_load(inverse(x, p).rho, p, DOWN, reason=reason, guess=guess)
+
+    f = jax.jit(payload)
+    L0, h = 0.5**0.5, 1e-5
+    assert guess <= float(f(L0)) <= guess + RES
+    fd = (float(f(L0 + h)) - float(f(L0 - h))) / (2 * h)
+    assert float(jax.jit(jax.grad(payload))(L0)) == pytest.approx(fd, rel=1e-5)
