@@ -207,17 +207,18 @@ def fig5_allowable_forces(forces, *, title: str | None = None):
     return fig
 
 
-def allowable_forces_criteria(exact, paper):
-    """Both criteria side by side: |f_T|/K with the exact criterion (reduced Hessian positive
-    definite), with the paper's (Newton converges, no jump), and their difference, over (v1, v2)."""
+def allowable_forces_criteria(exact, paper, *, labels=("exact criterion", "paper's criterion"), title=None):
+    """Two allowable sets side by side and their difference, over (v1, v2): by default |f_T|/K with the
+    exact criterion (reduced Hessian positive definite) and with the paper's (Newton converges, no
+    jump); ``labels`` names the two sets otherwise (e.g. two mechanisms)."""
     import numpy as np
 
     fig, axes = plt.subplots(1, 3, figsize=(17, 4.8), constrained_layout=True)
     vmax = max(np.max(exact.max_force), np.max(paper.max_force))
     panels = (
-        (exact, exact.max_force, "(a) exact criterion", "viridis", (0, vmax)),
-        (paper, paper.max_force, "(b) paper's criterion", "viridis", (0, vmax)),
-        (None, paper.max_force - exact.max_force, "(c) paper minus exact", "magma", (None, None)),
+        (exact, exact.max_force, f"(a) {labels[0]}", "viridis", (0, vmax)),
+        (paper, paper.max_force, f"(b) {labels[1]}", "viridis", (0, vmax)),
+        (None, paper.max_force - exact.max_force, "(c) (b) minus (a)", "magma", (None, None)),
     )
     for ax, (forces, value, name, cmap, (lo, hi)) in zip(axes, panels, strict=True):
         marked = forces is not None
@@ -228,7 +229,7 @@ def allowable_forces_criteria(exact, paper):
         if marked:
             _reason_markers(ax, forces)
         ax.set(xlabel="$v_1$ (deg)", ylabel="$v_2$ (deg)", title=name)
-    fig.suptitle("Allowable $\\|f_T\\|$ / K: exact versus the paper's stability criterion (normalised by K)")
+    fig.suptitle(title or "Allowable $\\|f_T\\|$ / K: exact versus the paper's stability criterion (normalised by K)")
     return fig
 
 

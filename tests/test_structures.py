@@ -172,6 +172,18 @@ def two_bar():
     )
 
 
+def two_bar_curvature(c, a, h=1e-4):
+    """E''(theta) of the two-bar truss's energy along the circle of radius a about A on which the bar
+    keeps C (numpy, central differences), at C's position c."""
+    theta0 = np.arctan2(c[2], c[0])
+
+    def energy(theta):
+        x = a * np.array([np.cos(theta), 0.0, np.sin(theta)])
+        return 0.5 * 1.5 * (np.linalg.norm(x - [2, 0, 0]) - 0.5) ** 2 + 0.1 * G * x[2] - np.dot([0.3, 0, -0.2], x)
+
+    return (energy(theta0 + h) - 2 * energy(theta0) + energy(theta0 - h)) / h**2
+
+
 def test_gradients_of_every_numeric_field_match_central_differences():
     """jacfwd of the output and member forces w.r.t. stiffness, rest length, bar length (an input),
     mass, gravity and the node loads equals central differences of fresh solves."""
@@ -252,8 +264,8 @@ def test_bad_descriptions_name_the_entry(case, tmp_path, capsys):
 
 def test_cli_solve_and_stiffness_structure_keys(tmp_path, capsys):
     """`tensejax solve --structure` and `stiffness --structure --node` print the issue's keys, the
-    input reaches the bar, the compliance is symmetric, positive definite in the plane the node moves
-    in and zero across it; bad options exit 2."""
+    input reaches the bar, and the compliance is that of a node on a circle: zero across the plane and
+    along the bar, a^2 / E''(theta) along the circle (the energy's curvature, numpy); bad options exit 2."""
     path = tmp_path / "two_bar.json"
     path.write_text(json.dumps(two_bar().to_dict()))
     assert run(["solve", "--structure", str(path), "--input", "a=1.5", "--json"]) == 0
@@ -266,9 +278,13 @@ def test_cli_solve_and_stiffness_structure_keys(tmp_path, capsys):
     assert run(["stiffness", "--structure", str(path), "--node", "C", "--json"]) == 0
     k = json.loads(capsys.readouterr().out)
     assert {"axis_stiffness", "principal", "compliance"} <= set(k)
-    c = np.asarray(k["compliance"])
+    c, x = np.asarray(k["compliance"]), np.asarray(k["x"])
     np.testing.assert_allclose(c, c.T, atol=1e-12)
-    assert c[1, 1] == 0.0 and np.all(np.linalg.eigvalsh(c[::2, ::2]) > 0)  # y is held by the plane
+    assert np.all(c[1] == 0.0)  # y is held by the plane
+    radial = x / np.linalg.norm(x)  # the bar from A = 0 holds C radially: C moves along the circle only
+    np.testing.assert_allclose(c @ radial, 0.0, atol=1e-12)
+    tangent = np.array([-radial[2], 0.0, radial[0]])
+    np.testing.assert_allclose(tangent @ c @ tangent, 1.5**2 / two_bar_curvature(x, 1.5), rtol=1e-6)
     assert run(["solve", "--structure", str(path), "--input", "b=1"]) == 2
     assert run(["stiffness", "--structure", str(path), "--node", "Q"]) == 2
     assert run(["solve", "--structure", str(path), "--rho", "2", "2", "2"]) == 2
@@ -316,16 +332,7 @@ def test_structure_modes_against_independent_models():
     r = tensegrity.modes(t)
     e = tensegrity.solve(t)
     c = np.asarray(e.nodes)[2]
-    a, m, k, l0 = 1.4, 0.1, 1.5, 0.5
-    theta0 = np.arctan2(c[2], c[0])
-
-    def energy(theta):
-        x = a * np.array([np.cos(theta), 0.0, np.sin(theta)])
-        return 0.5 * k * (np.linalg.norm(x - [2, 0, 0]) - l0) ** 2 + m * G * x[2] - np.dot([0.3, 0, -0.2], x)
-
-    h = 1e-4
-    d2 = (energy(theta0 + h) - 2 * energy(theta0) + energy(theta0 - h)) / h**2
-    np.testing.assert_allclose(np.asarray(r.omega2), [d2 / (m * a**2)], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(r.omega2), [two_bar_curvature(c, 1.4) / (0.1 * 1.4**2)], rtol=1e-6)
 
 
 def test_allowable_forces_at_the_tripod_apex_match_hand_model(pups3):

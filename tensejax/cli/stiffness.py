@@ -67,6 +67,8 @@ def _cmd_structure_stiffness(args) -> int:
     status = Status(int(r.status))
     c = np.asarray(r.blocks[0])
     w, v = np.linalg.eigh(c) if status == Status.CONVERGED else (np.full(3, np.nan), np.full((3, 3), np.nan))
+    with np.errstate(divide="ignore"):  # a direction the supports hold: infinite stiffness (null in JSON)
+        axis, principal = 1.0 / np.diagonal(c), 1.0 / w
     d = {
         "method": "exact",
         "status": status.name.lower(),
@@ -74,8 +76,8 @@ def _cmd_structure_stiffness(args) -> int:
         "node": args.node,
         "x": np.asarray(r.equilibrium.nodes)[t.structure.node(args.node)],
         "compliance": c,
-        "axis_stiffness": 1.0 / np.diagonal(c),
-        "principal": {"node": args.node, "stiffness": 1.0 / w, "directions": v.T},
+        "axis_stiffness": axis,
+        "principal": {"node": args.node, "stiffness": principal, "directions": v.T},
     }
     if args.json:
         print_json(d)
