@@ -59,7 +59,10 @@ def main() -> None:
             "description_per_s": a.n / t_ours,
             "ratio_description_to_hand": t_hand / t_ours,
             "first_call_s": {"hand_model": c_hand, "description": c_ours},
-            "converged": {"hand_model": int(np.sum(np.asarray(hand.status) == 0)), "description": int(np.sum(np.asarray(ours.status) == 0))},
+            "converged": {
+                "hand_model": int(np.sum(np.asarray(hand.status) == 0)),
+                "description": int(np.sum(np.asarray(ours.status) == 0)),
+            },
             "same_status_fraction": float(np.mean(np.asarray(hand.status) == np.asarray(ours.status))),
             "max_x_difference": float(np.max(np.abs(np.asarray(hand.x) - np.asarray(ours.output))[both])),
             "max_residual": float(np.nanmax(np.asarray(ours.residual))),

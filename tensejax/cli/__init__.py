@@ -3,7 +3,7 @@ exit 2 with a one-line message on invalid input, and exit 3 when no stable equil
 
 One module per group of subcommands; each exposes ``add_<name>(sub)``, listed in ``app.COMMANDS``."""
 
-from .common import EXIT_INVALID, EXIT_NO_EQUILIBRIUM, InvalidInput
 from .app import build_parser, main, run
+from .common import EXIT_INVALID, EXIT_NO_EQUILIBRIUM, InvalidInput
 
 __all__ = ["EXIT_INVALID", "EXIT_NO_EQUILIBRIUM", "InvalidInput", "build_parser", "main", "run"]
