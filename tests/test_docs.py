@@ -5,6 +5,7 @@
   ``<!-- no-test -->`` is skipped; blocks that are not meant to run are fenced as ```text.
 - Every ``tensejax ...`` command line in a ```bash block parses with the real parser (nothing is run),
   and every ``python script.py`` it names exists.
+- Every ```json block is valid JSON; one that describes a structure passes its validation.
 - Every relative link (and its #anchor, for Markdown targets) points to something that exists.
 """
 
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import json
 import re
 import shlex
 import textwrap
@@ -22,6 +24,7 @@ from typing import NamedTuple
 import pytest
 
 from tensejax.cli import build_parser
+from tensejax.cli.common import InvalidInput
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
@@ -100,10 +103,10 @@ def test_python_block_runs(block: Block, scratch, monkeypatch):
 def commands(code: str) -> list[list[str]]:
     """The simple commands of a shell block: continuation lines joined, a ``$ `` prompt dropped,
     comments removed, split at ``&&``, ``||``, ``;`` and ``|``, leading ``VAR=value`` assignments
-    and redirections dropped."""
-    out = []
+    and redirections dropped; a quotation may go on over several lines."""
+    out, pending = [], ""
     for line in code.replace("\\\n", " ").splitlines():
-        line = line.strip()
+        line = pending + line.strip()
         line = line[2:] if line.startswith("$ ") else line
         if not line or line.startswith("#"):
             continue
@@ -111,10 +114,16 @@ def commands(code: str) -> list[list[str]]:
         lexer.whitespace_split = True
         lexer.commenters = "#"
         cmd: list[str] = []
-        tokens = list(lexer)
+        try:
+            tokens = list(lexer)
+        except ValueError:  # a quotation that goes on over the next line
+            pending = line + "\n"
+            continue
+        pending = ""
         k = 0
         while k < len(tokens):
             t = tokens[k]
+            t = re.sub(r"\$\{?\w+\}?", "1", t)  # a shell variable stands for a number (e.g. a process index)
             if t and set(t) <= set("|&;"):
                 out.append(cmd)
                 cmd = []
@@ -136,7 +145,9 @@ def test_shell_commands_parse(block: Block):
         if cmd[0] == "tensejax":
             try:
                 parser.parse_args(cmd[1:])
-            except SystemExit as done:
+            except InvalidInput as err:
+                raise AssertionError(f"{_id(block)}: `{shlex.join(cmd)}` does not parse: {err}") from None
+            except SystemExit as done:  # --help
                 assert done.code == 0, f"{_id(block)}: `{shlex.join(cmd)}` does not parse"
         elif cmd[0] == "python" and len(cmd) > 1 and cmd[1].endswith(".py"):
             assert (ROOT / cmd[1]).is_file(), f"{_id(block)}: {cmd[1]} does not exist"
@@ -147,6 +158,18 @@ def test_commands_are_found():
     found = [c for b in SHELL if b.page.name == "README.md" for c in commands(b.code)]
     assert ["tensejax", "reproduce", "--out", "reproduce-out"] in found
     assert ["python", "-m", "pytest"] in found
+
+
+# --- JSON blocks: valid JSON, and a structure description validates ---------------------------------
+
+
+@pytest.mark.parametrize("block", [b for b in ALL if b.lang == "json"], ids=_id)
+def test_json_block_is_valid(block: Block):
+    from tensejax import structure
+
+    data = json.loads(block.code)
+    if isinstance(data, dict) and {"nodes", "members"} <= data.keys():
+        structure.from_dict(data)  # raises ValueError naming the offending entry
 
 
 # --- links ----------------------------------------------------------------------------------------
