@@ -390,6 +390,53 @@ def figures_stiffness(ctx: Context, fine, coarse, fd) -> list[str]:
     return names
 
 
+# --- beyond the paper: its open questions (conclusion) -------------------------------------------
+
+
+def section_beyond_the_paper(ctx: Context) -> tuple[list[dict], list[str]]:
+    """The conclusion's open questions: allowable loads across a workspace slice (7 x 7 poses at z = 2,
+    12 x 6 directions) and small vibrations about the equilibrium at rho = [2, 2, 2]."""
+    from . import loads, plot, vibrations
+
+    fmap = loads.force_map(2.0, 7, ctx.params, n_v1=12, n_v2=6)
+    centre = loads.allowable_forces(fmap.rho[3, 3], ctx.params, v1=[0.0], v2=[-np.pi / 2])
+    gap = abs(float(centre.max_force[0, 0]) - float(fmap.payload[3, 3]))
+    inside = fmap.inside
+    iy, ix = np.unravel_index(np.nanargmax(fmap.payload), fmap.payload.shape)
+    mass = ctx.params._replace(m=0.1, g=0.0)
+    sym = vibrations.modes(np.full(3, 2.0), mass)
+    f = np.asarray(sym.frequencies_hz)
+    pairs = int(np.sum(np.diff(f) / f[1:] < 1e-8))
+    rows = [
+        row(
+            "Allowable loads across the workspace",
+            "Sec. 5 (open question)",
+            "not computed ('a more complete analysis spanning the workspace would be required')",
+            f"z = 2, {int(inside.sum())}/{inside.size} poses inside: payload straight down "
+            f"{np.nanmin(fmap.payload):.3f} to {fmap.payload[iy, ix]:.3f} K (max at x = {fmap.x[ix]:.2f}, "
+            f"y = {fmap.y[iy]:.2f}); weakest direction {np.nanmin(fmap.weakest):.3f} to "
+            f"{np.nanmax(fmap.weakest):.3f} K",
+            gap <= fmap.forces.resolution,
+            "inverse statics at every pose, then one batched bracketing of every pose times 12 x 6 directions plus "
+            f"straight down (exact criterion); at the centre pose the map equals a solve of that pose alone "
+            f"(difference {gap:.1e} K). `tensejax forces --map --z 2`",
+        ),
+        row(
+            "Vibrations about the equilibrium configurations",
+            "Sec. 5 (open question)",
+            "not computed ('instantaneous mobility leads to vibrations')",
+            "rho = [2, 2, 2], m = 0.1 per rod, Lp = 1, K = 1, no gravity: " + ", ".join(f"{v:.4f}" for v in f) + " Hz",
+            pairs == 2,
+            f"Z^T H Z v = omega^2 Z^T M Z v on the cables' tangent space; {pairs} degenerate pairs, as the 120 deg "
+            "symmetry requires (tests: SciPy eigh on matrices assembled by finite differences, the period of an "
+            "integrated oscillation, sqrt(K/m) scaling). `tensejax modes --rho 2 2 2 --m 0.1 --g 0`",
+        ),
+    ]
+    names = _save(plot.force_map(fmap), ctx, "force_map")
+    names += _save(plot.mode_shapes(sym, ctx.params.L), ctx, "mode_shapes")
+    return rows, names
+
+
 def _range(ctx: Context):
     from . import workspace as ws
 
@@ -411,6 +458,7 @@ SECTIONS: list[Callable[[Context], tuple[list[dict], list[str]]]] = [
     section_stiffness,
     section_workspace,
     section_stability,
+    section_beyond_the_paper,
 ]
 
 
