@@ -123,6 +123,8 @@ def _inputs(t: Tensegrity, inputs) -> jax.Array:
         unknown = set(inputs) - set(names)
         if unknown:
             raise ValueError(f"unknown input {sorted(unknown)[0]!r} (inputs: {', '.join(names) or 'none'})")
+        if not inputs:
+            return t.inputs
         values = [jnp.asarray(inputs.get(n, t.inputs[k]), dtype=float) for k, n in enumerate(names)]
         shape = jnp.broadcast_shapes(*(v.shape for v in values))
         return jnp.stack([jnp.broadcast_to(v, shape) for v in values], axis=-1)

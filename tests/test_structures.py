@@ -284,7 +284,8 @@ def test_cli_solve_and_stiffness_structure_keys(tmp_path, capsys):
     radial = x / np.linalg.norm(x)  # the bar from A = 0 holds C radially: C moves along the circle only
     np.testing.assert_allclose(c @ radial, 0.0, atol=1e-12)
     tangent = np.array([-radial[2], 0.0, radial[0]])
-    np.testing.assert_allclose(tangent @ c @ tangent, 1.5**2 / two_bar_curvature(x, 1.5), rtol=1e-6)
+    a = np.linalg.norm(x)  # the described bar length: stiffness ran at the described input
+    np.testing.assert_allclose(tangent @ c @ tangent, a**2 / two_bar_curvature(x, a), rtol=1e-6)
     assert run(["solve", "--structure", str(path), "--input", "b=1"]) == 2
     assert run(["stiffness", "--structure", str(path), "--node", "Q"]) == 2
     assert run(["solve", "--structure", str(path), "--rho", "2", "2", "2"]) == 2
@@ -356,3 +357,46 @@ def test_cli_modes_structure(tmp_path, capsys):
     d = json.loads(capsys.readouterr().out)
     assert {"status", "frequencies_hz", "omega", "modes"} <= set(d)
     np.testing.assert_allclose(d["frequencies_hz"], [np.sqrt(30.0) / (2 * np.pi)], rtol=1e-10)
+
+
+def test_no_equilibrium_near_gives_a_status(tmp_path, capsys):
+    """Two nodes on parallel lines joined by a bar, one loaded along its line: nothing resists the
+    translation, the energy has no minimum, and the relaxation reports a status instead of a point;
+    every analysis then refuses, and the command line exits 2 with one line."""
+    s = (
+        Builder("runaway")
+        .node("F", [0, 0, 0], support={"line": [1, 0, 0]}, load=[1.0, 0, 0])
+        .node("G", [0, 1, 0], support={"line": [1, 0, 0]})
+        .bar("F", "G")
+        .output("F")
+        .build()
+    )
+    t = tensegrity.prepare(s)
+    assert t.status != CONVERGED
+    with pytest.raises(ValueError, match="no stable equilibrium"):
+        tensegrity.solve(t)
+    path = tmp_path / "runaway.json"
+    path.write_text(json.dumps(s.to_dict()))
+    assert run(["solve", "--structure", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no stable equilibrium" in err[0]
+
+
+@pytest.mark.parametrize("name", ["kenner3", "snelson_x"])
+def test_perturbed_drawings_of_the_examples(name):
+    """The shipped examples from drawings perturbed by up to 20 % of the mean member length (projected
+    on their supports) reach one equilibrium; for the prism, Kenner's twist 90 + 180/n degrees."""
+    t = tensegrity.prepare(name)
+    s = t.structure
+    rng = np.random.default_rng(4)
+    scale = 0.2 * np.mean([np.linalg.norm(s.positions[mb.j] - s.positions[mb.i]) for mb in s.members])
+    d = rng.normal(size=(8,) + s.positions.shape)
+    d *= rng.uniform(0, scale, d.shape[:2] + (1,)) / np.linalg.norm(d, axis=-1, keepdims=True)
+    e = tensegrity.from_drawings(t, np.concatenate([s.positions[None], s.positions + d]))
+    assert np.all(np.asarray(e.status) == CONVERGED)
+    nodes = np.asarray(e.nodes)
+    np.testing.assert_allclose(nodes, np.broadcast_to(nodes[0], nodes.shape), atol=1e-8)
+    if name == "kenner3":
+        top = nodes[0, 3:]
+        twist = np.degrees(np.arctan2(top[:, 1], top[:, 0]) - 2 * np.pi * np.arange(3) / 3) % 360
+        np.testing.assert_allclose(twist, 150.0, atol=1e-8)
