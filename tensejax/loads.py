@@ -32,6 +32,7 @@ REASONS = {
     Status.UNSTABLE: "unstable",
     Status.FOLD: "no_convergence",
     Status.MAX_STEPS: "no_convergence",
+    Status.MAX_TRIPS: "no_convergence",
     Status.JUMP: "jump",
     Status.CONVERGED: "f_max",  # not limited below the largest magnitude searched
 }
@@ -106,6 +107,14 @@ def _angles(values, name: str) -> np.ndarray:
     return a
 
 
+def admitted(status, criterion: str) -> np.ndarray:
+    """Statuses with a saddle counted as reached (CONVERGED) under the paper's criterion, whose
+    condition (3) asks only that Newton converge without a jump (Sec. 3.3); the engine reports such a
+    point as SADDLE so that its status never claims stability."""
+    status = np.asarray(status)
+    return np.where(status == Status.SADDLE, Status.CONVERGED, status) if criterion == "paper" else status
+
+
 def _solve_all(rho, params, tripod, opts, chunk, progress):
     """(status, load_factor) of the batched continuation for rows ``rho`` (N, 3), ``tripod`` (N, 3), in
     chunks of min(N, chunk) rows, the last one padded, so that one shape compiles whatever N is and
@@ -117,7 +126,7 @@ def _solve_all(rho, params, tripod, opts, chunk, progress):
     status, t = [], []
     for k in range(0, tripod.shape[0], size):
         e = solve(rho[k : k + size], params, tripod=tripod[k : k + size], options=opts, chunk=size)
-        status.append(np.asarray(e.status))
+        status.append(admitted(e.status, opts.criterion))
         t.append(np.asarray(e.load_factor))
         if progress is not None:
             progress(min(size, n - k))

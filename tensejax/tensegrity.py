@@ -374,7 +374,7 @@ def allowable_forces(
     f[:, k] += f_max * d
     opts = loads.continuation_options(criterion, f_max, resolution)
     e = solve(t, u, loads=f, options=opts, chunk=chunk)
-    status = np.asarray(e.status).reshape(len(v1), len(v2))
+    status = loads.admitted(e.status, criterion).reshape(len(v1), len(v2))
     t_max = np.where(status == Status.CONVERGED, 1.0, np.asarray(e.equilibrium.load_factor).reshape(status.shape))
     return loads.AllowableForces(v1, v2, t_max * f_max, status, criterion, resolution, f_max)
 

@@ -112,14 +112,15 @@ def test_physics_of_the_limits(result):
 def test_downward_bifurcation():
     """Straight down the exact criterion stops at a symmetric bifurcation that Newton walks past: with
     the paper's criterion the same solve just above that limit converges, on a branch whose reduced
-    Hessian has a negative eigenvalue, and the paper's limit lies much higher (Sec. 3.3 reports ~3.3 K)."""
+    Hessian has a negative eigenvalue (a SADDLE: the status never claims stability), and the paper's
+    limit lies much higher (Sec. 3.3 reports ~3.3 K)."""
     exact = allowable_forces(RHO, v1=V1, v2=V2, criterion="exact", f_max=F_MAX, resolution=RES)
     paper = allowable_forces(RHO, v1=V1, v2=V2, criterion="paper", f_max=F_MAX, resolution=RES)
     assert np.all(exact.reason[:, 0] == "unstable")
     past = _solve(exact.max_force + 2 * RES, "paper")
     status = np.asarray(past.status).reshape(exact.max_force.shape)[:, 0]
     eig = np.asarray(past.min_reduced_hessian_eig).reshape(exact.max_force.shape)[:, 0]
-    assert np.all(status == Status.CONVERGED) and np.all(eig < 0)
+    assert np.all(status == Status.SADDLE) and np.all(eig < 0)
     assert np.all(paper.max_force[:, 0] > 3 * exact.max_force[:, 0])
 
 
