@@ -177,8 +177,7 @@ def test_json_block_is_valid(block: Block):
 
 def slug(heading: str) -> str:
     """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
-    text = re.sub(r"`|\*\*|\*|_(?=\w)|(?<=\w)_", "", heading.strip().lower())
-    keep = "".join(c for c in text if c in " -_" or unicodedata.category(c)[0] in "LN")
+    keep = "".join(c for c in heading.strip().lower() if c in " -_" or unicodedata.category(c)[0] in "LN")
     return keep.replace(" ", "-")
 
 
