@@ -196,8 +196,6 @@ NUMBER = re.compile(r"(?<![\w.])-?\d+(\.\d+)?([eE][-+]?\d+)?")
 def description():
     from tensejax import structure
 
-    if "selfstress" not in COMMANDS:
-        pytest.skip("no structure-file subcommand")
     return (structure.EXAMPLES / "pups3.json").read_text()
 
 
