@@ -139,6 +139,8 @@ def structure_from(args):
     from .. import tensegrity
     from ..equilibrium import Status
 
+    if getattr(args, "rho", None) is not None:
+        raise InvalidInput("--rho is for the 3-PUPS; a structure takes --input NAME=VALUE")
     try:
         t = tensegrity.prepare(args.structure)
     except ValueError as err:

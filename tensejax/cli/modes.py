@@ -18,24 +18,30 @@ from .common import (
 )
 
 
-def _cmd_structure_modes(args) -> int:
-    """``tensejax modes --structure FILE``: the same keys for a described structure (node masses)."""
-    from .. import tensegrity
+def modes_dict(r, position: str):
+    """(status, the JSON object of ``tensejax modes``) for one point of a :class:`~tensejax.vibrations.Modes`;
+    ``position`` names the key of the effector position (``x`` for the 3-PUPS, ``output`` for a structure)."""
     from ..equilibrium import Status
 
-    if args.rho is not None:
-        raise InvalidInput("--rho is for the 3-PUPS; a structure takes --input NAME=VALUE")
-    t, inputs, loads = structure_from(args)
-    r = tensegrity.modes(t, inputs, loads=loads, criterion=args.criterion)
     status = Status(int(r.status))
-    d = {
+    return status, {
         "status": status.name.lower(),
         "message": status.message,
         "frequencies_hz": r.frequencies_hz,
         "omega": r.omega,
         "modes": r.modes,
-        "output": r.equilibrium.x,
+        position: r.equilibrium.x,
     }
+
+
+def _cmd_structure_modes(args) -> int:
+    """``tensejax modes --structure FILE``: the same keys for a described structure (node masses)."""
+    from .. import tensegrity
+    from ..equilibrium import Status
+
+    t, inputs, loads = structure_from(args)
+    r = tensegrity.modes(t, inputs, loads=loads, criterion=args.criterion)
+    status, d = modes_dict(r, "output")
     print_json(d) if args.json else print(f"{d['status']}: frequencies (Hz) {np.asarray(r.frequencies_hz)}")
     return 0 if status == Status.CONVERGED else EXIT_NO_EQUILIBRIUM
 
@@ -60,15 +66,7 @@ def _cmd_modes(args) -> int:
     r = vibrations.modes(
         np.asarray(args.rho), params, forces=forces, tripod=tripod, payload=args.payload, criterion=args.criterion
     )
-    status = Status(int(r.status))
-    d = {
-        "status": status.name.lower(),
-        "message": status.message,
-        "frequencies_hz": r.frequencies_hz,
-        "omega": r.omega,
-        "modes": r.modes,
-        "x": r.equilibrium.x,
-    }
+    status, d = modes_dict(r, "x")
     if args.plot:
         from .. import plot
 

@@ -68,8 +68,6 @@ def structure_dict(t, e) -> dict:
 def _cmd_structure(args) -> int:
     from .. import tensegrity
 
-    if args.rho is not None:
-        raise InvalidInput("--rho is for the 3-PUPS; a structure takes --input NAME=VALUE")
     t, inputs, loads = structure_from(args)
     e = tensegrity.solve(t, inputs, loads=loads, criterion=args.criterion)
     d = structure_dict(t, e)

@@ -54,8 +54,6 @@ def _cmd_structure_stiffness(args) -> int:
     from .. import tensegrity
     from ..equilibrium import Status
 
-    if args.rho is not None:
-        raise InvalidInput("--rho is for the 3-PUPS; a structure takes --input NAME=VALUE")
     if args.node is None:
         raise InvalidInput("--structure needs --node NAME (the node whose stiffness is computed)")
     if args.method != "exact":
