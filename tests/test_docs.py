@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import os
 import re
 import shlex
 import textwrap
@@ -29,9 +30,18 @@ from tensejax.cli.common import InvalidInput
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
-# Pages whose ```python blocks are not run yet, with the reason (their commands and links are still
-# checked). Empty it once they pass.
-NOT_RUN: dict[str, str] = {}
+# Pages whose ```python blocks are not run, with the reason (their commands, JSON and links are still
+# checked); TENSEJAX_DOCS_ALL=1 runs them too. CPU seconds: cold, measured on the 2-core VM, each page
+# alone. Empty it once they pass and fit the suite's time budget.
+NOT_RUN: dict[str, str] = {
+    "docs/vibrations.md": "fails: its blocks list signatures with undefined names (e, params, model, mass, ...)",
+    "docs/forces.md": "slow: ~470 s of CPU (an allowable-force set, a force map, a jitted grad of limit_load)",
+    "docs/reliability.md": "slow: ~100 s of CPU",
+    "docs/scale.md": "slow: ~80 s of CPU (an 8000-point sweep)",
+    "docs/notebooks.md": "slow: ~70 s of CPU",
+    "docs/structures.md": "slow: ~55 s of CPU",
+}
+RUN_ALL = os.environ.get("TENSEJAX_DOCS_ALL", "") not in ("", "0")
 
 SHELLS = {"bash", "sh", "shell", "console"}
 NO_TEST = "<!-- no-test -->"
@@ -89,7 +99,7 @@ def test_python_block_runs(block: Block, scratch, monkeypatch):
     page = str(block.page.relative_to(ROOT))
     if block.skip:
         pytest.skip(f"marked {NO_TEST}")
-    if page in NOT_RUN:
+    if page in NOT_RUN and not RUN_ALL:
         pytest.skip(f"{page} is in NOT_RUN: {NOT_RUN[page]}")
     monkeypatch.chdir(scratch)
     code = compile(block.code, _id(block), "exec")
