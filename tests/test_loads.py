@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import tensejax
-from tensejax import Params, Status
+from tensejax import Params, Status, loads
 from tensejax.cli import run
 from tensejax.equilibrium import kkt_residual
 from tensejax.loads import REASONS, allowable_forces, continuation_options, default_grid, direction
@@ -50,7 +50,8 @@ def test_shapes_and_reasons(result):
 
 def test_below_limit_satisfies_every_condition(result):
     r, below, _ = result
-    assert np.all(np.asarray(below.status) == Status.CONVERGED)
+    # the paper's criterion admits a saddle (reported SADDLE, never CONVERGED: the status claims no stability)
+    assert np.all(loads.admitted(below.status, r.criterion) == Status.CONVERGED)
     assert np.all(np.asarray(below.cable_tension) > 0)  # (1) cables taut
     assert np.all(np.asarray(below.actuator_force) > 0)  # (2) actuators in compression
     if r.criterion == "exact":
