@@ -512,6 +512,13 @@ def _implicit_jvp(model, inverse, primals, tangents):
 # --- direct and inverse problems for one point ----------------------------------------------------
 
 
+def detached_unless(ok, tree):
+    """``tree`` where ``ok``, else the same values through ``stop_gradient``, selected by jnp.where (not
+    by a product with NaN): whatever a failed point then computes, NaN included, carries no derivative
+    to the inputs, so a gradient of a reduction over a batch stays finite."""
+    return jax.tree.map(lambda a: jnp.where(ok, a, jax.lax.stop_gradient(a)), tree)
+
+
 def _finite(tree):
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree.leaves(tree)]))
 
@@ -533,10 +540,8 @@ def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options, a
     status = jnp.where(finite, status, Status.INVALID_INPUT)
     found = ok & finite & jnp.all(jnp.isfinite(reached.z))
     status = jnp.where(found | ~finite | ~ok, status, Status.NONFINITE)
-    # Where no equilibrium was found, the inputs enter through stop_gradient and every field is NaN by
-    # jnp.where (not by a product with NaN): whatever such a point computes, NaN included, reaches
-    # neither a value nor a derivative of the other points (a gradient of a reduction stays finite).
-    theta = jax.tree.map(lambda a: jnp.where(found, a, stop(a)), theta)
+    # where no equilibrium was found, the inputs are detached and every field is NaN (by jnp.where)
+    theta = detached_unless(found, theta)
     _, params, loads = theta
     theta0 = (stop(a0), *model.reference(params, loads))
     # the last equilibrium reached lies at load factor t (1 when converged): describe and differentiate it there

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import statics
 from .batch import DEFAULT_CHUNK, broadcast_leaves, map_batched
-from .equilibrium import Equilibrium, Options, Status, jacobi_eigh, kkt_matrix, linear_solve
+from .equilibrium import Equilibrium, Options, Status, detached_unless, jacobi_eigh, kkt_matrix, linear_solve
 from .mechanisms import pups3
 from .mechanisms import pups3_closed as closed
 from .mechanisms.pups3 import Params
@@ -72,8 +72,10 @@ def _blocks(full):
 
 @partial(jax.jit, static_argnames=("chunk",))
 def _response(q, lam, rho, params, loads, ok, chunk):
-    fn = lambda q, lam, r, p, l: node_response(pups3.MODEL, pups3_nodes, q, lam, r, p, l)  # noqa: E731
-    full = map_batched(fn, (q, lam, rho, params, loads), rho.shape[:-1], chunk)
+    def fn(q, lam, r, p, l, ok):
+        return node_response(pups3.MODEL, pups3_nodes, q, lam, r, *detached_unless(ok, (p, l)))
+
+    full = map_batched(fn, (q, lam, rho, params, loads, ok), rho.shape[:-1], chunk)
     return jnp.where(ok[..., None, None], full, jnp.nan)
 
 
@@ -82,10 +84,9 @@ def compliance_at(
 ) -> Compliance:
     """Compliance at equilibria already solved (by ``tensejax.solve`` or ``tensejax.inverse``) under
     the same params and loads; points whose status is not CONVERGED get NaN."""
-    rho, params, loads, shape = statics._prepare(equilibrium.rho, "rho", params, forces, tripod)
+    rho, params, loads, _ = statics._prepare(equilibrium.rho, "rho", params, forces, tripod)
     ok = equilibrium.status == Status.CONVERGED
-    safe = lambda a: jnp.where(ok.reshape(shape + (1,) * (a.ndim - len(shape))), a, 1.0)  # noqa: E731
-    full = _response(safe(equilibrium.q), safe(equilibrium.lam), safe(rho), params, loads, ok, chunk)
+    full = _response(equilibrium.q, equilibrium.lam, rho, params, loads, ok, chunk)
     return Compliance(full=full, blocks=_blocks(full), equilibrium=equilibrium, status=equilibrium.status)
 
 

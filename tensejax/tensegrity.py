@@ -24,6 +24,7 @@ from .equilibrium import (
     Equilibrium,
     Options,
     Status,
+    detached_unless,
     kkt_residual,
     reduced_hessian_min_eig,
     solve_direct,
@@ -176,6 +177,7 @@ def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, nodes=N
             e = solve_inverse(t.model, target, p, f, opts, x_start=t.x_ref)
         else:
             e = solve_direct(t.model, target, p, f, opts, u_start=t.inputs)
+        p, f = detached_unless(jnp.isfinite(e.residual), (p, f))  # nothing found: no derivative either
         c = None if nodes is None else node_response(t.model, node_map, e.q, e.lam, e.rho, p, f)
         return e, _member_forces(t, e, p), c
 

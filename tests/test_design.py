@@ -93,10 +93,20 @@ def test_objective_improves_and_the_verified_optimum_is_feasible(problems, name)
 
 
 def test_failed_points_are_masked_and_do_not_poison_the_gradient(problems):
-    p = problems["stiffness"]._replace(poses=jnp.asarray([[5.0, 0.0, 2.0]]))  # far outside the workspace
+    """A pose far outside the workspace next to a reachable one: counted as failed, and the objective and
+    its gradient are those of the reachable pose alone (no NaN through the failed point's derivatives)."""
+    good = problems["stiffness"]
+    p = good._replace(
+        poses=jnp.concatenate([good.poses, jnp.asarray([[5.0, 0.0, 2.0]])]),
+        tripod=jnp.concatenate([good.tripod, good.tripod]),
+    )
     value, failed, grad = D.evaluate(p, p.initial)
-    assert int(failed) == 1
-    assert all(np.isfinite(float(v)) and float(v) == 0.0 for v in grad)
+    value_good, failed_good, grad_good = D.evaluate(good, good.initial)
+    assert (int(failed), int(failed_good)) == (1, 0)
+    assert float(value) == pytest.approx(float(value_good), rel=1e-12)
+    for k in good.free:
+        assert np.isfinite(float(getattr(grad, k)))
+        assert float(getattr(grad, k)) == pytest.approx(float(getattr(grad_good, k)), rel=1e-9)
 
 
 def test_soft_min_masks_and_tends_to_the_minimum():

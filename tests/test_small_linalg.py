@@ -30,17 +30,20 @@ def test_reduced_hessian_has_the_eigenvalues_of_any_orthonormal_null_space_basis
 
 
 def test_positive_definite_agrees_with_the_smallest_eigenvalue():
-    for _ in range(200):
-        G = RNG.normal(size=(6, 6))
-        S = G @ G.T + RNG.uniform(-3.0, 1.0) * np.eye(6)
-        assert bool(positive_definite(jnp.asarray(S))) == (np.linalg.eigvalsh(S)[0] > 0)
+    G = RNG.normal(size=(200, 6, 6))
+    S = G @ np.swapaxes(G, 1, 2) + RNG.uniform(-3.0, 1.0, size=(200, 1, 1)) * np.eye(6)
+    pd = np.asarray(jax.jit(jax.vmap(positive_definite))(jnp.asarray(S)))
+    truth = np.linalg.eigvalsh(S)[:, 0] > 0
+    assert 0 < truth.sum() < 200 and np.array_equal(pd, truth)  # both answers occur
 
 
 def test_jacobi_eigenvalues_match_lapack_including_repeated_ones():
     Q = np.linalg.qr(RNG.normal(size=(6, 6)))[0]
     repeated = Q @ np.diag([-1.0, 1.0, 1.0, 2.0, 2.0, 3.0]) @ Q.T  # the symmetric pose has equal pairs
-    for S in [repeated, np.diag([3.0, -2.0, 1.0, 0.0, 5.0, 4.0])] + [G + G.T for G in RNG.normal(size=(100, 6, 6))]:
-        np.testing.assert_allclose(eigvalsh(jnp.asarray(S)), np.linalg.eigvalsh(S), rtol=0, atol=1e-12)
+    G = RNG.normal(size=(100, 6, 6))
+    S = np.concatenate([np.stack([repeated, np.diag([3.0, -2.0, 1.0, 0.0, 5.0, 4.0])]), G + np.swapaxes(G, 1, 2)])
+    w = jax.jit(jax.vmap(eigvalsh))(jnp.asarray(S))  # batched, as the solver calls it
+    np.testing.assert_allclose(w, np.linalg.eigvalsh(S), rtol=0, atol=1e-12)
 
 
 def test_jacobi_smallest_eigenvalue_has_the_perturbation_derivative():
