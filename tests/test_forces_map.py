@@ -114,8 +114,9 @@ def test_payload_is_differentiable_in_L():
         p = Params(L=L)
         return limit_load(inverse(x, p).rho, p, DOWN, reason=reason, guess=guess)
 
-    f = jax.jit(payload)
+    f = jax.jit(jax.value_and_grad(payload))  # one program for the value and the derivative
     L0, h = 0.5**0.5, 1e-5
-    assert guess <= float(f(L0)) <= guess + RES
-    fd = (float(f(L0 + h)) - float(f(L0 - h))) / (2 * h)
-    assert float(jax.jit(jax.grad(payload))(L0)) == pytest.approx(fd, rel=1e-5)
+    value, grad = (float(v) for v in f(L0))
+    assert guess <= value <= guess + RES
+    fd = (float(f(L0 + h)[0]) - float(f(L0 - h)[0])) / (2 * h)
+    assert grad == pytest.approx(fd, rel=1e-5)

@@ -1,6 +1,7 @@
-"""The research notebooks: they execute top to bottom without error (nbclient, a fresh kernel each; the kernel
-inherits the session's compilation cache from conftest.py through the environment), every figure they make is
-shown as an inline PNG, in the committed outputs and when executed here, and they use tensejax's public API only.
+"""The research notebooks: they execute top to bottom without error (nbclient, a fresh kernel each, compiling
+cold: conftest.py turns the persistent compilation cache off for every process of the session), every figure they
+make is shown as an inline PNG, in the committed outputs and when executed here, and they use tensejax's public API
+only.
 
 Rules, checked on the code cells (turned into Python by IPython's input transformer, so magics are allowed):
 
