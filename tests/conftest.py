@@ -1,9 +1,8 @@
 """Test-session set-up: float64 (importing tensejax) and no persistent XLA compilation cache, in this
 process and in every process it starts (notebook kernels, the command line, worker interpreters).
 
-Loading compiled XLA:CPU executables back from a cache directory shared by the two test workers crashed a
-worker (SIGSEGV in ``backend.deserialize_executable``) about once per suite run; a cold compile is slower
-but cannot crash that way. The tests of the cache itself point it at their own folders.
+No test loads compiled XLA:CPU executables back from disk (two test workers sharing one cache folder
+crashed in ``backend.deserialize_executable``); the tests of the cache itself point it at their own folders.
 """
 
 import gc
@@ -21,12 +20,25 @@ import tensejax  # noqa: E402, F401
 jax.config.update("jax_compilation_cache_dir", None)
 
 
-@pytest.fixture(autouse=True, scope="module")
+MAPPINGS_BEFORE_CLEARING = 30_000  # of vm.max_map_count = 65,530 on the CI machine
+
+
+def _mappings() -> int:
+    try:
+        with open("/proc/self/maps") as f:
+            return sum(1 for _ in f)
+    except OSError:  # not Linux
+        return 0
+
+
+@pytest.fixture(autouse=True)
 def _release_compiled_programs():
-    """Drop every compiled program after each test file. One process accumulates hundreds of XLA:CPU
-    executables over the suite, each with its own memory mappings; late in full runs XLA crashed while
-    compiling (SIGSEGV or SIGABRT in ``backend_compile_and_load``, never alone), consistent with running out
-    of mappings (vm.max_map_count is 65530 here). A file's tests still share their programs."""
+    """Drop every compiled program when this process holds many. Each compiled solver program holds about
+    2,330 memory mappings (2,849 after one ``tensejax.solve`` in a fresh process, 521 again after
+    ``jax.clear_caches()``), so a process that keeps ~28 of them alive reaches vm.max_map_count and XLA
+    crashes in the next compile (SIGSEGV or SIGABRT in ``backend_compile_and_load``, as full suite runs did).
+    Clearing only past a threshold keeps the programs a file's tests share."""
     yield
-    jax.clear_caches()
-    gc.collect()
+    if _mappings() > MAPPINGS_BEFORE_CLEARING:
+        jax.clear_caches()
+        gc.collect()
