@@ -65,8 +65,8 @@ def test_gradient_matches_jaxopt_reverse_mode_implicit_differentiation(problems)
         return reduced_hessian_min_eig(J[:9, :9], J[9:12, :9])
 
     free = {k: jnp.asarray(float(getattr(p.initial, k))) for k in p.free}
-    # op by op: XLA CPU (jax 0.10.2) segfaulted compiling this whole reverse-mode program as one jit under a
-    # two-worker test run; the derivative compared is the same
+    # op by op (the same derivative): its one-jit compile was where full runs first crashed, before the
+    # memory-mapping limit behind those crashes was found (tests/conftest.py)
     g_jaxopt = jax.grad(margin)(free)
     value, failed, g = D.evaluate(p, p.initial)
     assert int(failed) == 0
