@@ -1,12 +1,16 @@
 """Batching: any leading batch shape in, the same shape out, in chunks of bounded memory, sharded
-over every available jax device."""
+over every available jax device, and one compiled program for every batch shape."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.sharding import PartitionSpec
 
 # Points per vmapped chunk. The solver loop holds no LAPACK custom call (see equilibrium.lu_solve), so
@@ -69,4 +73,48 @@ def broadcast_leaves(tree, batch_shape: tuple[int, ...], point_ndim):
         lambda a, k: jnp.broadcast_to(a, batch_shape + jnp.shape(a)[jnp.ndim(a) - k :]),
         tree,
         point_ndim,
+    )
+
+
+class Point(NamedTuple):
+    """A per-point function ``fn(*static, *arrays)`` with its static arguments bound: hashable by
+    value (``fn`` a module-level function, ``static`` hashable), so that jit recognises it again."""
+
+    fn: Callable
+    static: tuple = ()
+
+    def __call__(self, *arrays):
+        return self.fn(*self.static, *arrays)
+
+
+@partial(jax.jit, static_argnames=("point", "chunk", "devices"))
+def _program(point: Point, flat, chunk: int, devices: tuple):
+    n = jax.tree.leaves(flat)[0].shape[0]
+    return map_batched(point, flat, (n,), chunk, devices)
+
+
+def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHUNK, devices=None):
+    """:func:`map_batched` of ``point`` as one compiled program of ``chunk`` points per device, whatever
+    the batch shape: the points are flattened and padded on the host (copies of the last point,
+    computed and dropped) and run a chunk at a time, so a new batch shape costs no compilation.
+
+    Under a transformation (inputs traced by jit, grad or vmap) or for an empty batch, the points go
+    through the same jitted :func:`map_batched` as one program of the batch's own shape instead."""
+    devices = tuple(jax.devices() if devices is None else devices)
+    n = math.prod(batch_shape)
+    leaves, tree = jax.tree.flatten(args)
+    flat = lambda a, xp: xp.reshape(a, (n,) + xp.shape(a)[len(batch_shape) :])  # noqa: E731
+    if n == 0 or any(isinstance(a, jax.core.Tracer) for a in leaves):
+        out = _program(point, tree.unflatten([flat(a, jnp) for a in leaves]), chunk, devices)
+        return jax.tree.map(lambda a: a.reshape(batch_shape + a.shape[1:]), out)
+    size = chunk * len(devices)
+    pick = np.minimum(np.arange(-(-n // size) * size), n - 1)
+    host = [flat(np.asarray(a), np)[pick] for a in leaves]
+    outs = [
+        _program(point, tree.unflatten([a[i : i + size] for a in host]), chunk, devices)
+        for i in range(0, len(pick), size)
+    ]
+    return jax.tree.map(
+        lambda *a: jnp.asarray(np.concatenate([np.asarray(x) for x in a])[:n].reshape(batch_shape + a[0].shape[1:])),
+        *outs,
     )

@@ -6,13 +6,11 @@ tracing, and return an :class:`~tensejax.equilibrium.Equilibrium` with a status 
 
 from __future__ import annotations
 
-from functools import partial
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .batch import DEFAULT_CHUNK, broadcast_leaves, map_batched
+from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
 from .equilibrium import Equilibrium, Options, Status, solve_direct, solve_inverse
 from .mechanisms.pups3 import MODEL, Loads, Params
 
@@ -94,16 +92,12 @@ def _finish(result: Equilibrium, throw: bool) -> Equilibrium:
     return result
 
 
-@partial(jax.jit, static_argnames=("opts", "chunk", "path"))
-def _solve(rho, params, loads, start, opts, chunk, path):
-    fn = lambda r, p, l, s: solve_direct(MODEL, r, p, l, opts, s if path else None)  # noqa: E731
-    return map_batched(fn, (rho, params, loads, start), rho.shape[:-1], chunk)
+def _direct(opts, path, rho, params, loads, start):
+    return solve_direct(MODEL, rho, params, loads, opts, start if path else None)
 
 
-@partial(jax.jit, static_argnames=("opts", "chunk"))
-def _inverse(x, params, loads, opts, chunk):
-    fn = lambda x, p, l: solve_inverse(MODEL, x, p, l, opts)  # noqa: E731
-    return map_batched(fn, (x, params, loads), x.shape[:-1], chunk)
+def _inverse(opts, x, params, loads):
+    return solve_inverse(MODEL, x, params, loads, opts)
 
 
 def solve(
@@ -132,7 +126,8 @@ def solve(
     opts = _options(options, criterion=criterion, tol=tol)
     path = start is not None
     start = jnp.broadcast_to(jnp.asarray(rho if start is None else start, dtype=float), rho.shape)
-    return _finish(_solve(rho, params, loads, start, opts, chunk, path), throw)
+    result = map_points(Point(_direct, (opts, path)), (rho, params, loads, start), shape, chunk)
+    return _finish(result, throw)
 
 
 def inverse(
@@ -152,4 +147,4 @@ def inverse(
     _refuse_traced_throw(throw, x, params, forces, tripod)  # before tracing the solver
     x, params, loads, shape = _prepare(x, "x", params, forces, tripod)
     opts = _options(options, criterion=criterion, tol=tol)
-    return _finish(_inverse(x, params, loads, opts, chunk), throw)
+    return _finish(map_points(Point(_inverse, (opts,)), (x, params, loads), shape, chunk), throw)

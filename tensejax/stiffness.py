@@ -13,7 +13,6 @@ positive semi-definite and the stiffness along a unit direction d, normalised as
 
 from __future__ import annotations
 
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -21,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import statics
-from .batch import DEFAULT_CHUNK, broadcast_leaves, map_batched
+from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
 from .equilibrium import Equilibrium, Options, Status, detached_unless, jacobi_eigh, kkt_matrix, linear_solve
 from .mechanisms import pups3
 from .mechanisms import pups3_closed as closed
@@ -70,13 +69,10 @@ def _blocks(full):
     return jnp.stack([full[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(n)], axis=-3)
 
 
-@partial(jax.jit, static_argnames=("chunk",))
-def _response(q, lam, rho, params, loads, ok, chunk):
-    def fn(q, lam, r, p, l, ok):
-        return node_response(pups3.MODEL, pups3_nodes, q, lam, r, *detached_unless(ok, (p, l)))
-
-    full = map_batched(fn, (q, lam, rho, params, loads, ok), rho.shape[:-1], chunk)
-    return jnp.where(ok[..., None, None], full, jnp.nan)
+def _response(q, lam, rho, params, loads, ok):
+    """The 3-PUPS node response at one equilibrium; NaN (and no derivative) unless ``ok``."""
+    full = node_response(pups3.MODEL, pups3_nodes, q, lam, rho, *detached_unless(ok, (params, loads)))
+    return jnp.where(ok, full, jnp.nan)
 
 
 def compliance_at(
@@ -86,7 +82,8 @@ def compliance_at(
     the same params and loads; points whose status is not CONVERGED get NaN."""
     rho, params, loads, _ = statics._prepare(equilibrium.rho, "rho", params, forces, tripod)
     ok = equilibrium.status == Status.CONVERGED
-    full = _response(equilibrium.q, equilibrium.lam, rho, params, loads, ok, chunk)
+    args = (equilibrium.q, equilibrium.lam, rho, params, loads, ok)
+    full = map_points(Point(_response), args, ok.shape, chunk)
     return Compliance(full=full, blocks=_blocks(full), equilibrium=equilibrium, status=equilibrium.status)
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import loads, vibrations
 from . import structure as description
-from .batch import DEFAULT_CHUNK, broadcast_leaves, map_batched
+from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
 from .equilibrium import (
     Equilibrium,
     Options,
@@ -166,22 +166,22 @@ def _member_forces(t: Tensegrity, e: Equilibrium, params) -> jax.Array:
     return nodal.member_forces(t.layout, e.q, e.lam, e.rho, params)
 
 
-@partial(jax.jit, static_argnames=("t", "opts", "chunk", "inverse", "nodes"))
-def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, nodes=None):
-    """One batched program: the equilibria, every member's force and, with ``nodes`` (a tuple of node
-    indices), the compliance of those nodes (3n x 3n, :func:`tensejax.stiffness.node_response`)."""
+def _point(t: Tensegrity, opts, inverse, nodes, target, p, f):
+    """One point: the equilibrium, every member's force and, with ``nodes`` (a tuple of node indices),
+    the compliance of those nodes (3n x 3n, :func:`tensejax.stiffness.node_response`)."""
+    if inverse:
+        e = solve_inverse(t.model, target, p, f, opts, x_start=t.x_ref)
+    else:
+        e = solve_direct(t.model, target, p, f, opts, u_start=t.inputs)
+    p, f = detached_unless(jnp.isfinite(e.residual), (p, f))  # nothing found: no derivative either
     node_map = lambda q, u: nodal.positions(t.layout, q)[np.asarray(nodes)].reshape(-1)  # noqa: E731
+    c = None if nodes is None else node_response(t.model, node_map, e.q, e.lam, e.rho, p, f)
+    return e, _member_forces(t, e, p), c
 
-    def fn(target, p, f):
-        if inverse:
-            e = solve_inverse(t.model, target, p, f, opts, x_start=t.x_ref)
-        else:
-            e = solve_direct(t.model, target, p, f, opts, u_start=t.inputs)
-        p, f = detached_unless(jnp.isfinite(e.residual), (p, f))  # nothing found: no derivative either
-        c = None if nodes is None else node_response(t.model, node_map, e.q, e.lam, e.rho, p, f)
-        return e, _member_forces(t, e, p), c
 
-    return map_batched(fn, (target, params, loads), target.shape[:-1], chunk)
+def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, nodes=None):
+    point = Point(_point, (t, opts, inverse, nodes))
+    return map_points(point, (target, params, loads), target.shape[:-1], chunk)
 
 
 def _result(t: Tensegrity, e: Equilibrium, forces) -> StructureEquilibrium:
@@ -305,31 +305,27 @@ def compliance(
     return NodeCompliance(c, blocks, e.status, _result(t, e, forces))
 
 
-@partial(jax.jit, static_argnames=("t", "opts"))
-def _relax_batch(t: Tensegrity, q0, opts):
+def _relaxed(t: Tensegrity, opts, q0):
+    """One drawing (q0, the displacement from the described one) relaxed to an equilibrium."""
     ell, k = _scales(t.structure)
     n, u, p = t.model.n_q, t.inputs, t.params
-
-    def fn(q0):
-        r = relax(t.model, q0, u, p, t.loads, ell=ell, k=k, opts=opts)
-        q, lam = r.z[:n], r.z[n:]
-        x = nodal.positions(t.layout, q)
-        J = jax.jacfwd(kkt_residual, argnums=2)(t.model, False, r.z, (u, p, t.loads))
-        return StructureEquilibrium(
-            nodes=x,
-            member_length=nodal.member_lengths(t.layout, x),
-            member_force=nodal.member_forces(t.layout, q, lam, u, p),
-            output=t.model.output(q, u, p),
-            inputs=u,
-            residual=r.residual,
-            min_reduced_hessian_eig=reduced_hessian_min_eig(J[:n, :n], J[n:, :n]),
-            stable=r.status == Status.CONVERGED,
-            status=r.status,
-            load_factor=jnp.ones(()),
-            equilibrium=None,
-        )
-
-    return map_batched(fn, (q0,), q0.shape[:-1])
+    r = relax(t.model, q0, u, p, t.loads, ell=ell, k=k, opts=opts)
+    q, lam = r.z[:n], r.z[n:]
+    x = nodal.positions(t.layout, q)
+    J = jax.jacfwd(kkt_residual, argnums=2)(t.model, False, r.z, (u, p, t.loads))
+    return StructureEquilibrium(
+        nodes=x,
+        member_length=nodal.member_lengths(t.layout, x),
+        member_force=nodal.member_forces(t.layout, q, lam, u, p),
+        output=t.model.output(q, u, p),
+        inputs=u,
+        residual=r.residual,
+        min_reduced_hessian_eig=reduced_hessian_min_eig(J[:n, :n], J[n:, :n]),
+        stable=r.status == Status.CONVERGED,
+        status=r.status,
+        load_factor=jnp.ones(()),
+        equilibrium=None,
+    )
 
 
 def from_drawings(t: Tensegrity, positions, *, options: Options | None = None) -> StructureEquilibrium:
@@ -342,7 +338,8 @@ def from_drawings(t: Tensegrity, positions, *, options: Options | None = None) -
         raise ValueError(f"positions must have shape (..., {len(t.structure.node_names)}, 3), got {x.shape}")
     d = (x - t.structure.positions).reshape(x.shape[:-2] + (-1,))
     # the columns of T are orthonormal: d T is the projection onto the free directions
-    return _relax_batch(t, d @ t.layout.T, options or Options())
+    q0 = d @ t.layout.T
+    return map_points(Point(_relaxed, (t, options or Options())), (q0,), q0.shape[:-1])
 
 
 def allowable_forces(
@@ -403,14 +400,9 @@ def workspace_map(t: Tensegrity, axes: dict, *, params=None, loads=None, criteri
     return WorkspaceMap(values, e, np.asarray(e.status) == Status.CONVERGED)
 
 
-@partial(jax.jit, static_argnames=("t",))
-def _modes(t: Tensegrity, e: Equilibrium, params, loads, rods):
-    def one(q, lam, u, p, f, rods):
-        mass = lambda q, u, p: nodal.mass_matrix(t.layout, u, p, rods)  # noqa: E731
-        return vibrations.natural_modes(t.model, mass, q, lam, u, p, f)
-
-    shape = e.status.shape
-    return map_batched(one, (e.q, e.lam, e.rho, params, loads, rods), shape)
+def _modes(t: Tensegrity, q, lam, u, p, f, rods):
+    mass = lambda q, u, p: nodal.mass_matrix(t.layout, u, p, rods)  # noqa: E731
+    return vibrations.natural_modes(t.model, mass, q, lam, u, p, f)
 
 
 def modes(
@@ -430,7 +422,8 @@ def modes(
     eq = solve(t, inputs, params=params, loads=loads, criterion=criterion)
     e = eq.equilibrium
     u, p, f, shape = _broadcast(t, e.rho, params, node_loads(t, loads))
-    w2, shapes = _modes(t, e, p, f, jnp.broadcast_to(jnp.asarray(rods), shape + rods.shape))
+    rods = jnp.broadcast_to(jnp.asarray(rods), shape + rods.shape)
+    w2, shapes = map_points(Point(_modes, (t,)), (e.q, e.lam, e.rho, p, f, rods), shape)
     ok = e.status == Status.CONVERGED
     massive = jnp.all(jnp.isfinite(w2), axis=-1)
     stable = ok & massive & jnp.all(w2 > 0, axis=-1)

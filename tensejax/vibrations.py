@@ -20,14 +20,13 @@ e_i, the core ending at C_i; cables, springs and tripod massless; an optional pa
 from __future__ import annotations
 
 import math
-from functools import partial
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .batch import DEFAULT_CHUNK, broadcast_leaves, map_batched
+from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
 from .equilibrium import Equilibrium, Status, eigvalsh, jacobi_eigh, lagrangian, linear_solve
 from .mechanisms import pups3
 from .mechanisms.pups3 import Loads, Params
@@ -158,13 +157,9 @@ def validate_mass(params: Params, payload) -> None:
             raise ValueError(f"payload must be a finite mass >= 0, got {payload}")
 
 
-@partial(jax.jit, static_argnames="chunk")
-def _pups3_modes(q, lam, rho, params, loads, payload, chunk):
-    def one(q, lam, rho, params, loads, payload):
-        mass = lambda q, u, p: pups3_mass_matrix(q, u, p, payload)  # noqa: E731
-        return natural_modes(pups3.MODEL, mass, q, lam, rho, params, loads)
-
-    return map_batched(one, (q, lam, rho, params, loads, payload), q.shape[:-1], chunk)
+def _pups3_modes(q, lam, rho, params, loads, payload):
+    mass = lambda q, u, p: pups3_mass_matrix(q, u, p, payload)  # noqa: E731
+    return natural_modes(pups3.MODEL, mass, q, lam, rho, params, loads)
 
 
 def modes_at(e: Equilibrium, params: Params = Params(), *, forces=None, tripod=None, payload=0.0, chunk=DEFAULT_CHUNK):
@@ -182,7 +177,7 @@ def modes_at(e: Equilibrium, params: Params = Params(), *, forces=None, tripod=N
     loads = broadcast_leaves(loads, shape, Loads(2, 1))
     payload = jnp.broadcast_to(jnp.asarray(payload, dtype=float), shape)
     ok = e.status == Status.CONVERGED  # elsewhere q is NaN, and so is everything computed from it
-    w2, shapes = _pups3_modes(e.q, e.lam, e.rho, params, loads, payload, chunk)
+    w2, shapes = map_points(Point(_pups3_modes), (e.q, e.lam, e.rho, params, loads, payload), shape, chunk)
     stable = ok & jnp.all(w2 > 0, axis=-1)
     nan = jnp.where(stable[..., None], 1.0, jnp.nan)
     omega = jnp.sqrt(jnp.where(stable[..., None], w2, 1.0)) * nan

@@ -19,8 +19,10 @@ RHO = np.random.default_rng(0).uniform(1.5, 3.0, (10, 3))
 PARAMS = tensejax.Params(m=0.02 / 9.81)
 FIELDS = ("x", "q", "lam", "residual", "min_reduced_hessian_eig", "load_factor", "iterations", "status")
 # Every point runs the same per-point program whatever its chunk or device; XLA may still vectorise a
-# lane differently next to other companions, so allow round-off (observed: bitwise equal).
-ATOL = 1e-12
+# lane differently for another chunk width (fused multiply-adds), so allow round-off, amplified at the
+# last point a folding branch reached by 1/eig of its reduced Hessian (observed: 1e-12 at eig 1e-3
+# after 200 iterations; bitwise equal at converged points).
+ATOL = 1e-13
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +32,12 @@ def reference():
 
 
 def assert_same(a, b):
+    eig = np.abs(np.asarray(b["min_reduced_hessian_eig"], dtype=float))
     for k in FIELDS:
-        np.testing.assert_allclose(np.asarray(a[k], dtype=float), np.asarray(b[k], dtype=float), rtol=0, atol=ATOL)
+        x, y = np.asarray(a[k], dtype=float), np.asarray(b[k], dtype=float)
+        atol = ATOL * np.maximum(1.0, 1.0 / np.nan_to_num(eig, nan=1.0)).reshape(eig.shape + (1,) * (y.ndim - eig.ndim))
+        assert np.array_equal(np.isnan(x), np.isnan(y)), k
+        assert np.all(np.abs(np.nan_to_num(x - y)) <= atol), (k, np.nanmax(np.abs(x - y)))
 
 
 def test_map_batched_matches_a_loop_over_points_for_any_shape_and_chunk():
@@ -46,7 +52,7 @@ def test_map_batched_matches_a_loop_over_points_for_any_shape_and_chunk():
 
 def test_chunked_solve_equals_one_chunk(reference):
     assert {0, 3, 7} <= set(reference["status"].tolist())  # converged, outside workspace, fold all present
-    e = tensejax.solve(RHO, PARAMS, chunk=4)  # lax.map over chunks of 4 with a remainder
+    e = tensejax.solve(RHO, PARAMS, chunk=4)  # three programs of 4 points, the last padded
     assert_same({k: getattr(e, k) for k in FIELDS}, reference)
 
 
