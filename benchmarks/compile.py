@@ -25,15 +25,16 @@ FIRST_CALL = """
 import json, time
 t0 = time.perf_counter()
 import jax, numpy as np, tensejax
-from tensejax import statics
-from tensejax.batch import DEFAULT_CHUNK
+from tensejax import batch, statics
 t1 = time.perf_counter()
 rho, params, loads, _ = statics._prepare(np.full(3, 2.0), "rho", tensejax.Params(m=0.02 / 9.81), None, None)
-lowered = statics._solve.lower(rho, params, loads, rho, statics._options(None), DEFAULT_CHUNK, False)
+args = jax.tree.map(lambda a: np.broadcast_to(a, (batch.DEFAULT_CHUNK,) + a.shape), (rho, params, loads, rho))
+point = batch.Point(statics._direct, (statics._options(None), False))
+lowered = batch._program.lower(point, args, batch.DEFAULT_CHUNK, tuple(jax.devices()))
 t2 = time.perf_counter()
 compiled = lowered.compile()
 t3 = time.perf_counter()
-jax.block_until_ready(compiled(rho, params, loads, rho))
+jax.block_until_ready(compiled(args))
 t4 = time.perf_counter()
 cpu = time.process_time()
 print(json.dumps({"cpu_s": cpu, "import_s": t1 - t0, "trace_lower_s": t2 - t1, "xla_compile_s": t3 - t2,

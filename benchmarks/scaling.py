@@ -21,17 +21,14 @@ from report import emit  # benchmarks/report.py, beside this script
 CHILD = """
 import json, resource, sys, time
 import jax, numpy as np, tensejax
-from tensejax import statics
 from tensejax.batch import DEFAULT_CHUNK
 n, lo, hi, chunk = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]) or DEFAULT_CHUNK
 rho = np.random.default_rng(0).uniform(lo, hi, (n, 3))
 params = tensejax.Params(m=0.02 / 9.81)
-rho_, params_, loads, _ = statics._prepare(rho, "rho", params, None, None)
-opts = statics._options(None)
 t0 = time.perf_counter()
-compiled = statics._solve.lower(rho_, params_, loads, rho_, opts, chunk, False).compile()
+jax.block_until_ready(tensejax.solve(rho[:1], params, chunk=chunk))  # compiles the one program of `chunk` points
 t1 = time.perf_counter()
-e = jax.block_until_ready(compiled(rho_, params_, loads, rho_))
+e = jax.block_until_ready(tensejax.solve(rho, params, chunk=chunk))
 t2 = time.perf_counter()
 status = np.asarray(e.status)
 print(json.dumps({
