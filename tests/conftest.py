@@ -1,23 +1,26 @@
-"""Test-session set-up: float64 (importing tensejax) and no persistent XLA compilation cache, in this
-process and in every process it starts (notebook kernels, the command line, worker interpreters).
-
-No test loads compiled XLA:CPU executables back from disk (two test workers sharing one cache folder
-crashed in ``backend.deserialize_executable``); the tests of the cache itself point it at their own folders.
+"""Test-session set-up: float64 (importing tensejax) and one persistent XLA compilation cache for the
+session, in a new empty folder (so a run is as cold as on a fresh machine), shared by this process and
+every process it starts (notebook kernels, the command line, worker interpreters): a solver program
+compiled once is loaded back wherever it is needed again, also after :func:`_release_compiled_programs`.
+The tests of the cache itself point it at their own folders.
 """
 
 import gc
 import os
+import tempfile
 
 import pytest
 
-os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
-os.environ["TENSEJAX_NO_CACHE"] = "1"
+CACHE = tempfile.mkdtemp(prefix="tensejax-test-cache-")
+os.environ.pop("TENSEJAX_NO_CACHE", None)
+os.environ["TENSEJAX_CACHE_DIR"] = os.environ["JAX_COMPILATION_CACHE_DIR"] = CACHE
 
 import jax  # noqa: E402
 
 import tensejax  # noqa: E402, F401
+from tensejax.cache import enable_persistent_cache  # noqa: E402
 
-jax.config.update("jax_compilation_cache_dir", None)
+assert enable_persistent_cache() == CACHE
 
 
 MAPPINGS_BEFORE_CLEARING = 30_000  # of vm.max_map_count = 65,530 on the CI machine
@@ -42,3 +45,9 @@ def _release_compiled_programs():
     if _mappings() > MAPPINGS_BEFORE_CLEARING:
         jax.clear_caches()
         gc.collect()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    import shutil
+
+    shutil.rmtree(CACHE, ignore_errors=True)
