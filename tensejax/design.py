@@ -30,9 +30,9 @@ import optax
 from . import stiffness
 from .equilibrium import Options, Status
 from .mechanisms.pups3 import SQRT3, Params
+from .mechanisms.pups3_closed import HOME
 from .statics import inverse
 
-HOME = (0.0, 0.0, 2.0)  # the home pose, on the mechanism's axis of symmetry
 OPTIONS = Options(tol=1e-12)  # tight: central differences of the objectives check the gradients to 1e-6
 
 

@@ -157,21 +157,26 @@ def linear_solve(M, B):
     )
 
 
-def reduced_hessian(H, A):
-    """Z^T H Z with Z an orthonormal basis of null(A) (A m x n, full row rank), the reduced Hessian of
-    the stability test (general form of Sec. 4.8, Eqs. 45-47): Householder reflections P_k turn A^T
-    into [R; 0], and the trailing (n - m) block of P H P is Z^T H Z."""
-    n, m = A.shape[1], A.shape[0]
-    V = A.T
+def tangent_basis(A):
+    """Orthonormal basis Z (n, n - m) of null(A), A (m, n) of full row rank: Householder reflections
+    P_k turn A^T into [R; 0], and Z is the trailing n - m columns of P_1 ... P_m."""
+    m, n = A.shape
+    V, Q = A.T, jnp.eye(n)
     for k in range(m):
         x = V[k:, k]
         alpha = -jnp.where(x[0] >= 0, 1.0, -1.0) * jnp.linalg.norm(x)
         v = jnp.zeros(n).at[k:].set(x.at[0].add(-alpha))
         v = v / jnp.linalg.norm(v)
         V = V - 2.0 * jnp.outer(v, v @ V)
-        H = H - 2.0 * jnp.outer(v, v @ H)
-        H = H - 2.0 * jnp.outer(H @ v, v)
-    return H[m:, m:]
+        Q = Q - 2.0 * jnp.outer(Q @ v, v)
+    return Q[:, m:]
+
+
+def reduced_hessian(H, A):
+    """Z^T H Z with Z = :func:`tangent_basis` of A (A m x n, full row rank), the reduced Hessian of the
+    stability test (general form of Sec. 4.8, Eqs. 45-47)."""
+    Z = tangent_basis(A)
+    return Z.T @ H @ Z
 
 
 def _sqrt0(x):

@@ -107,6 +107,15 @@ def _angles(values, name: str) -> np.ndarray:
     return a
 
 
+def direction_grid(v1, v2, n_v1: int, n_v2: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The angles v1, v2 (given, or :func:`default_grid` of n_v1 x n_v2) and their unit directions
+    (Eq. 17), one row per pair, v1 major: shape (v1.size * v2.size, 3)."""
+    g1, g2 = default_grid(n_v1, n_v2)
+    v1 = g1 if v1 is None else _angles(v1, "v1")
+    v2 = g2 if v2 is None else _angles(v2, "v2")
+    return v1, v2, direction(*np.meshgrid(v1, v2, indexing="ij")).reshape(-1, 3)
+
+
 def admitted(status, criterion: str) -> np.ndarray:
     """Statuses with a saddle counted as reached (CONVERGED) under the paper's criterion, whose
     condition (3) asks only that Newton converge without a jump (Sec. 3.3); the engine reports such a
@@ -208,11 +217,8 @@ def allowable_forces(
     if rho.ndim == 0 or rho.shape[-1] != 3:
         raise ValueError(f"rho must have 3 actuator lengths (shape (..., 3)), got shape {rho.shape}")
     validate_search(criterion, f_max, resolution)
-    g1, g2 = default_grid(n_v1, n_v2)
-    v1 = g1 if v1 is None else _angles(v1, "v1")
-    v2 = g2 if v2 is None else _angles(v2, "v2")
+    v1, v2, d = direction_grid(v1, v2, n_v1, n_v2)
     shape = rho.shape[:-1] + (v1.size, v2.size)
-    d = direction(*np.meshgrid(v1, v2, indexing="ij")).reshape(-1, 3)
     configs = rho.reshape(-1, 3)
     inside = in_workspace(configs, params)
     if rho.ndim == 1 and not inside[0]:

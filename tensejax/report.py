@@ -20,9 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import closed, statics
-from .mechanisms.pups3 import Params
-
-SQRT3 = 3.0**0.5
+from .mechanisms.pups3 import SQRT3, Params
 
 
 class Context(NamedTuple):
@@ -323,7 +321,7 @@ def rows_stiffness(ctx: Context, fine, coarse, fd) -> list[dict]:
     vert = np.asarray(sf.vertical_actuator_xy(1, ctx.params.L))
     err = np.nanmax(np.abs(fd.stiffness / coarse.stiffness - 1.0), axis=(0, 1))
     at_222 = sf.sphere_stiffness(jnp.full(3, 2.0), 1, 24, ctx.params)
-    x_002 = closed.inverse(jnp.array([0.0, 0.0, 2.0]), ctx.params.L)
+    x_002 = closed.inverse(jnp.asarray(closed.HOME), ctx.params.L)
     at_002 = sf.sphere_stiffness(x_002, 1, 24, ctx.params)
     a222, a002 = float(at_222.principal.actuator_angle), float(at_002.principal.actuator_angle)
     return [
@@ -384,7 +382,7 @@ def figures_stiffness(ctx: Context, fine, coarse, fd) -> list[str]:
     names += _save(plot.stiffness_error_map(coarse, fd), ctx, "stiffness_error")
     for name, rho in (
         ("fig7_psi222", jnp.full(3, 2.0)),
-        ("fig7_x002", closed.inverse(jnp.array([0.0, 0.0, 2.0]), ctx.params.L)),
+        ("fig7_x002", closed.inverse(jnp.asarray(closed.HOME), ctx.params.L)),
     ):
         names += _save(plot.fig7_stiffness_sphere(sf.sphere_stiffness(rho, 1, 32, ctx.params)), ctx, name)
     return names

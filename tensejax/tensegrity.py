@@ -34,7 +34,7 @@ from .mechanisms import nodal
 from .mechanisms.nodal import StructureParams
 from .model import Model
 from .relax import relax
-from .statics import _finish
+from .statics import _finish, _options
 from .stiffness import node_response
 
 
@@ -201,15 +201,6 @@ def _result(t: Tensegrity, e: Equilibrium, forces) -> StructureEquilibrium:
     )
 
 
-def _options(options, criterion, tol) -> Options:
-    opts = (options or Options())._replace(
-        **{k: v for k, v in {"criterion": criterion, "tol": tol}.items() if v is not None}
-    )
-    if opts.criterion not in ("exact", "paper"):
-        raise ValueError(f"criterion must be 'exact' or 'paper', got {opts.criterion!r}")
-    return opts
-
-
 def _require_reference(t: Tensegrity) -> None:
     if t.status != Status.CONVERGED:
         raise ValueError(
@@ -236,7 +227,7 @@ def solve(
     a status per point. Differentiable (forward and reverse) in inputs, every params leaf and loads."""
     _require_reference(t)
     u, params, loads, _ = _broadcast(t, _inputs(t, inputs), params, node_loads(t, loads))
-    opts = _options(options, criterion, tol)
+    opts = _options(options, criterion=criterion, tol=tol)
     e, forces, _ = _batched(t, u, params, loads, opts, chunk, False)
     return _finish(_result(t, e, forces), throw)
 
@@ -266,7 +257,7 @@ def inverse(
     if x.ndim == 0 or x.shape[-1] != 3:
         raise ValueError(f"x must have shape (..., 3), got {x.shape}")
     x, params, loads, _ = _broadcast(t, x, params, node_loads(t, loads))
-    e, forces, _ = _batched(t, x, params, loads, _options(options, criterion, tol), chunk, True)
+    e, forces, _ = _batched(t, x, params, loads, _options(options, criterion=criterion, tol=tol), chunk, True)
     return _finish(_result(t, e, forces), throw)
 
 
@@ -299,7 +290,7 @@ def compliance(
     names = [nodes] if isinstance(nodes, str) else list(nodes)
     index = tuple(t.structure.node(n) for n in names)
     u, params, loads, _ = _broadcast(t, _inputs(t, inputs), params, node_loads(t, loads))
-    e, forces, c = _batched(t, u, params, loads, _options(options, None, None), chunk, False, index)
+    e, forces, c = _batched(t, u, params, loads, _options(options), chunk, False, index)
     c = jnp.where((e.status == Status.CONVERGED)[..., None, None], c, jnp.nan)
     blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)
     return NodeCompliance(c, blocks, e.status, _result(t, e, forces))
@@ -364,10 +355,7 @@ def allowable_forces(
     _require_reference(t)
     loads.validate_search(criterion, f_max, resolution)
     k = t.structure.node(node)
-    grid = loads.default_grid(n_v1, n_v2)
-    v1 = grid[0] if v1 is None else np.atleast_1d(np.asarray(v1, dtype=float))
-    v2 = grid[1] if v2 is None else np.atleast_1d(np.asarray(v2, dtype=float))
-    d = loads.direction(*np.meshgrid(v1, v2, indexing="ij")).reshape(-1, 3)
+    v1, v2, d = loads.direction_grid(v1, v2, n_v1, n_v2)
     u = np.broadcast_to(np.asarray(_inputs(t, inputs)), (len(d), len(t.inputs)))
     f = np.broadcast_to(np.asarray(t.loads), (len(d),) + t.loads.shape).copy()
     f[:, k] += f_max * d

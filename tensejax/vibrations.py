@@ -27,28 +27,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
-from .equilibrium import Equilibrium, Status, eigvalsh, jacobi_eigh, lagrangian, linear_solve
+from .equilibrium import Equilibrium, Status, eigvalsh, jacobi_eigh, lagrangian, linear_solve, tangent_basis
 from .mechanisms import pups3
 from .mechanisms.pups3 import Loads, Params
 from .model import Model
 
 # --- linear algebra (vmap-safe: no LAPACK) ---------------------------------------------------------
-
-
-def tangent_basis(A: jax.Array) -> jax.Array:
-    """Orthonormal basis Z (n, n - m) of null(A), A (m, n) of full row rank: the Householder reflections
-    P_k that turn A^T into [R; 0] (those of :func:`tensejax.equilibrium.reduced_hessian`, so that
-    Z^T H Z is its reduced Hessian), Z the trailing columns of P_1 ... P_m."""
-    m, n = A.shape
-    V, Q = A.T, jnp.eye(n)
-    for k in range(m):
-        x = V[k:, k]
-        alpha = -jnp.where(x[0] >= 0, 1.0, -1.0) * jnp.linalg.norm(x)
-        v = jnp.zeros(n).at[k:].set(x.at[0].add(-alpha))
-        v = v / jnp.linalg.norm(v)
-        V = V - 2.0 * jnp.outer(v, v @ V)
-        Q = Q - 2.0 * jnp.outer(Q @ v, v)
-    return Q[:, m:]
 
 
 def cholesky(S: jax.Array) -> jax.Array:

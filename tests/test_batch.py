@@ -51,7 +51,8 @@ def test_map_batched_matches_a_loop_over_points_for_any_shape_and_chunk():
 
 
 def test_chunked_solve_equals_one_chunk(reference):
-    assert {0, 3, 7} <= set(reference["status"].tolist())  # converged, outside workspace, fold all present
+    present = {tensejax.Status(int(c)) for c in reference["status"]}
+    assert {tensejax.Status.CONVERGED, tensejax.Status.OUTSIDE_WORKSPACE, tensejax.Status.FOLD} <= present
     e = tensejax.solve(RHO, PARAMS, chunk=4)  # three programs of 4 points, the last padded
     assert_same({k: getattr(e, k) for k in FIELDS}, reference)
 

@@ -18,7 +18,7 @@ from ..equilibrium import Status
 from ..model import Model
 from . import pups3_closed as closed
 
-SQRT3 = 3.0**0.5
+SQRT3 = closed.SQRT3
 GAMMA = 2.0 * jnp.pi / 3.0  # angle between the passive prismatic joints (Fig. 2b)
 
 
@@ -142,14 +142,14 @@ def closed_form_q(rho: jax.Array, L: jax.Array) -> jax.Array:
 def warm_start(rho: jax.Array, params: Params) -> tuple[jax.Array, jax.Array]:
     """Closed-form unloaded q and whether it exists (rho_i > 0, S1 > 0: inside the workspace)."""
     ok = jnp.all(rho > 0) & (closed.S1(rho, params.L) > 0) & jnp.all(jnp.isfinite(rho))
-    safe = jnp.where(ok, rho, closed.inverse(jnp.array([0.0, 0.0, 2.0]), params.L))
+    safe = jnp.where(ok, rho, closed.inverse(jnp.asarray(closed.HOME), params.L))
     return closed_form_q(safe, params.L), ok
 
 
 def inverse_warm_start(x: jax.Array, params: Params) -> tuple[jax.Array, jax.Array]:
     """Closed-form actuator lengths for a target x (Eqs. 26-28) and whether x is usable (z > 0)."""
     ok = (x[2] > 0) & jnp.all(jnp.isfinite(x))
-    return closed.inverse(jnp.where(ok, x, jnp.array([0.0, 0.0, 2.0])), params.L), ok
+    return closed.inverse(jnp.where(ok, x, jnp.asarray(closed.HOME)), params.L), ok
 
 
 def reference(params: Params, loads: Loads) -> tuple[Params, Loads]:

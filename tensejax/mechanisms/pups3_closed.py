@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 
 SQRT3 = 3.0**0.5
+HOME = (0.0, 0.0, 2.0)  # the home pose, on the mechanism's axis of symmetry
 PHI = 5.0 * jnp.pi / 6.0  # rotation of the effector relative to the base (Eq. 1 with epsilon = 3)
 
 
