@@ -110,11 +110,12 @@ def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DE
     size = chunk * len(devices)
     pick = np.minimum(np.arange(-(-n // size) * size), n - 1)
     host = [flat(np.asarray(a), np)[pick] for a in leaves]
-    outs = [
-        _program(point, tree.unflatten([a[i : i + size] for a in host]), chunk, devices)
-        for i in range(0, len(pick), size)
-    ]
-    return jax.tree.map(
-        lambda *a: jnp.asarray(np.concatenate([np.asarray(x) for x in a])[:n].reshape(batch_shape + a[0].shape[1:])),
-        *outs,
-    )
+    out, out_tree = None, None
+    for i in range(0, len(pick), size):  # chunk by chunk into host arrays: one chunk's outputs at a time
+        points = tree.unflatten([a[i : i + size] for a in host])
+        part, out_tree = jax.tree.flatten(_program(point, points, chunk, devices))
+        if out is None:
+            out = [np.empty((len(pick),) + a.shape[1:], a.dtype) for a in part]
+        for o, a in zip(out, part, strict=True):
+            o[i : i + size] = a
+    return out_tree.unflatten([jnp.asarray(o[:n].reshape(batch_shape + o.shape[1:])) for o in out])
