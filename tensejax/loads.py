@@ -126,20 +126,16 @@ def admitted(status, criterion: str) -> np.ndarray:
 
 def _solve_all(rho, params, tripod, opts, chunk, progress):
     """(status, load_factor) of the batched continuation for rows ``rho`` (N, 3), ``tripod`` (N, 3), in
-    chunks of min(N, chunk) rows, the last one padded, so that one shape compiles whatever N is and
-    ``progress(k)`` can be called as chunks finish."""
+    calls of ``chunk`` rows, so that ``progress(k)`` can be called as they finish."""
     n = tripod.shape[0]
-    size = min(n, chunk)
-    pad = lambda a: np.concatenate([a, np.repeat(a[-1:], -n % size, axis=0)])  # noqa: E731
-    rho, tripod = pad(rho), pad(tripod)
     status, t = [], []
-    for k in range(0, tripod.shape[0], size):
-        e = solve(rho[k : k + size], params, tripod=tripod[k : k + size], options=opts, chunk=size)
+    for k in range(0, n, chunk):
+        e = solve(rho[k : k + chunk], params, tripod=tripod[k : k + chunk], options=opts, chunk=chunk)
         status.append(admitted(e.status, opts.criterion))
         t.append(np.asarray(e.load_factor))
         if progress is not None:
-            progress(min(size, n - k))
-    return np.concatenate(status)[:n], np.concatenate(t)[:n]
+            progress(min(chunk, n - k))
+    return np.concatenate(status), np.concatenate(t)
 
 
 def _rounds(f_max: float, resolution: float, gravity: bool) -> int:

@@ -257,7 +257,7 @@ class StiffnessMap(NamedTuple):
     status: np.ndarray
 
 
-MAP_CHUNK = 512  # points per compiled call; a fixed shape compiles once whatever the grid size
+MAP_CHUNK = 512  # points between two progress reports
 
 
 def stiffness_map(
@@ -299,9 +299,7 @@ def stiffness_map(
     parts = []
     for start in range(0, len(points), MAP_CHUNK):
         chunk = points[start : start + MAP_CHUNK]
-        padded = np.concatenate([chunk, np.repeat(chunk[-1:], MAP_CHUNK - len(chunk), axis=0)])
-        out = _map_chunk(padded, node, params, forces, tripod, method, df)
-        parts.append([np.asarray(a)[: len(chunk)] for a in out])
+        parts.append([np.asarray(a) for a in _map_chunk(chunk, node, params, forces, tripod, method, df)])
         if progress is not None:
             progress(len(chunk))
     stiff, blocks, rho, status = (np.concatenate(p).reshape((n, n) + p[0].shape[1:]) for p in zip(*parts, strict=True))

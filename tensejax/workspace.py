@@ -183,11 +183,9 @@ def loaded_workspace(
     rho = np.full((len(points), 3), np.nan)
     found_status, found_rho = [], []
     for start in range(0, len(todo), chunk):
-        block = todo[start : start + chunk]
-        padded = np.concatenate([block, np.repeat(block[-1:], chunk - len(block), axis=0)])  # one compiled shape
-        e = inverse(padded, params, forces=forces, tripod=tripod, chunk=chunk)
-        found_status.append(np.asarray(e.status)[: len(block)])
-        found_rho.append(np.asarray(e.rho)[: len(block)])
+        e = inverse(todo[start : start + chunk], params, forces=forces, tripod=tripod, chunk=chunk)
+        found_status.append(np.asarray(e.status))
+        found_rho.append(np.asarray(e.rho))
         if progress is not None:
             progress(1)
     if len(todo):
