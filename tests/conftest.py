@@ -20,6 +20,7 @@ import jax  # noqa: E402
 import tensejax  # noqa: E402, F401
 from tensejax.cache import enable_persistent_cache  # noqa: E402
 
+jax.config.update("jax_enable_x64", True)  # set here too, not only as a side effect of importing tensejax
 assert enable_persistent_cache() == CACHE
 
 
