@@ -34,7 +34,6 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 # checked); TENSEJAX_DOCS_ALL=1 runs them too. CPU seconds: cold, measured on the 2-core VM, each page
 # alone. Empty it once they pass and fit the suite's time budget.
 NOT_RUN: dict[str, str] = {
-    "docs/vibrations.md": "fails: its blocks list signatures with undefined names (e, params, model, mass, ...)",
     "docs/forces.md": "slow: ~470 s of CPU (an allowable-force set, a force map, a jitted grad of limit_load)",
     "docs/reliability.md": "slow: ~100 s of CPU",
     "docs/scale.md": "slow: ~80 s of CPU (an 8000-point sweep)",
