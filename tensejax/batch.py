@@ -3,9 +3,9 @@ over every available jax device, and one compiled program for every batch shape.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -17,6 +17,38 @@ from jax.sharding import PartitionSpec
 # larger chunks no longer wedge the XLA CPU runtime, but they are slower per point on CPU (working set
 # beyond the caches; benchmarks/README.md), and a chunk runs as long as its slowest lane (a fold).
 DEFAULT_CHUNK = 256
+
+# XLA:CPU options of every tensejax program: the LLVM-IR fusion emitters instead of the MLIR ones and
+# no expensive LLVM passes compile the solver in 55-60 % of the default time at the same throughput
+# (benchmarks/README.md). Applied only when the default backend is the CPU; edit before the first call.
+CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False, "xla_llvm_disable_expensive_passes": True}
+
+
+def jit(fun=None, **kwargs):
+    """``jax.jit(fun, **kwargs)`` (also as ``@jit(static_argnames=...)``) with :data:`CPU_COMPILER_OPTIONS`
+    when the default backend is the CPU. The backend is looked up at the first call, not at import, so
+    that ``jax.distributed.initialize`` can still run after ``import tensejax``."""
+    if fun is None:
+        return functools.partial(jit, **kwargs)
+    return _Jit(fun, kwargs)
+
+
+class _Jit:
+    def __init__(self, fun, kwargs):
+        functools.update_wrapper(self, fun)
+        self._fun, self._kwargs = fun, kwargs
+
+    @functools.cached_property
+    def jitted(self):
+        """The ``jax.jit`` object (``lower``, ``trace``, ``clear_cache``, ...)."""
+        options = CPU_COMPILER_OPTIONS if jax.default_backend() == "cpu" else None
+        return jax.jit(self._fun, compiler_options=options, **self._kwargs)
+
+    def __call__(self, *args, **kwargs):
+        return self.jitted(*args, **kwargs)
+
+    def lower(self, *args, **kwargs):
+        return self.jitted.lower(*args, **kwargs)
 
 
 def _pad(flat, n: int, size: int):
@@ -87,7 +119,7 @@ class Point(NamedTuple):
         return self.fn(*self.static, *arrays)
 
 
-@partial(jax.jit, static_argnames=("point", "chunk", "devices"))
+@jit(static_argnames=("point", "chunk", "devices"))
 def _program(point: Point, flat, chunk: int, devices: tuple):
     n = jax.tree.leaves(flat)[0].shape[0]
     return map_batched(point, flat, (n,), chunk, devices)

@@ -28,6 +28,7 @@ import numpy as np
 import optax
 
 from . import stiffness
+from .batch import jit
 from .equilibrium import Options, Status
 from .mechanisms.pups3 import SQRT3, Params
 from .mechanisms.pups3_closed import HOME
@@ -248,12 +249,12 @@ def problem(name: str = "stiffness", *, grid: int = 8, target=(0.5, 0.5, 2.4), l
 # --- evaluation, gradient check, optimisation, verification -----------------------------------------
 
 
-@jax.jit
+@jit
 def _analyse(design, poses, tripod):
     return analyse(design, poses, tripod)
 
 
-@jax.jit
+@jit
 def _linearise(design, poses, tripod):
     """The analysis and its pullback (a pytree, returned from jit); compiled once per pose-batch shape and
     shared by every objective."""
@@ -266,7 +267,7 @@ def _linearise(design, poses, tripod):
     return out, pullback, converged
 
 
-@jax.jit
+@jit
 def _pull(pullback, cotangent):
     return pullback(cotangent)[0]
 

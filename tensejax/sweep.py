@@ -27,12 +27,13 @@ import os
 import shutil
 import time
 from collections.abc import Callable, Iterable
-from functools import partial
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import jax
 import numpy as np
+
+from .batch import jit
 
 FORMAT = "tensejax-sweep/1"
 DEFAULT_CHUNK = 4096  # points per chunk file (about 1.5 MB of 3-PUPS results)
@@ -101,7 +102,7 @@ class ChunkSolver(NamedTuple):
     config: dict
 
 
-@partial(jax.jit, static_argnames=("opts",))
+@jit(static_argnames=("opts",))
 def _solve_local(rho, params, loads, opts):
     from .batch import DEFAULT_CHUNK as VMAP_CHUNK
     from .batch import map_batched

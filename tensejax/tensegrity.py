@@ -10,7 +10,6 @@ paper's actuator-path continuation, Sec. 3.1), then ramps parameters and loads.
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -19,7 +18,7 @@ import numpy as np
 
 from . import loads, vibrations
 from . import structure as description
-from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
+from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, jit, map_points
 from .equilibrium import (
     Equilibrium,
     Options,
@@ -85,7 +84,7 @@ def _scales(s: description.Structure) -> tuple[float, float]:
     return float(np.mean(lengths)), float(np.mean(k)) if k else 1.0
 
 
-@partial(jax.jit, static_argnames=("model", "ell", "k", "opts"))
+@jit(static_argnames=("model", "ell", "k", "opts"))
 def _relax(model, q0, u, params, loads, ell, k, opts):
     return relax(model, q0, u, params, loads, ell=ell, k=k, opts=opts)
 

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .batch import jit
 from .mechanisms import pups3_closed as closed
 
 
@@ -104,7 +105,7 @@ def slice_areas(z: jax.Array, r: Range, nx: int = 4000) -> jax.Array:
     (x0, x1), _, _ = bounds(r)
     h = (x1 - x0) / nx
     xs = x0 + h * (jnp.arange(nx) + 0.5)
-    chords = jax.jit(jax.vmap(jax.vmap(_chord, (0, None, None)), (None, 0, None)), static_argnums=2)
+    chords = jit(jax.vmap(jax.vmap(_chord, (0, None, None)), (None, 0, None)), static_argnums=2)
     return h * chords(xs, jnp.asarray(z, dtype=float), r).sum(axis=-1)
 
 
@@ -127,7 +128,7 @@ def volume_monte_carlo(r: Range, n: int = 4_000_000, seed: int = 0, chunk: int =
     V_box sqrt(p (1 - p) / n), p the fraction of samples inside."""
     box = bounds(r)
     lo, hi = jnp.asarray(box[:, 0]), jnp.asarray(box[:, 1])
-    count = jax.jit(lambda key: jnp.sum(margin(lo + (hi - lo) * jax.random.uniform(key, (chunk, 3)), r) > 0))
+    count = jit(lambda key: jnp.sum(margin(lo + (hi - lo) * jax.random.uniform(key, (chunk, 3)), r) > 0))
     keys = jax.random.split(jax.random.PRNGKey(seed), -(-n // chunk))
     inside = sum(int(count(k)) for k in keys)
     total = len(keys) * chunk
