@@ -26,8 +26,11 @@ CPU_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False, "xla_llvm_disable_
 
 def jit(fun=None, **kwargs):
     """``jax.jit(fun, **kwargs)`` (also as ``@jit(static_argnames=...)``) with :data:`CPU_COMPILER_OPTIONS`
-    when the default backend is the CPU. The backend is looked up at the first call, not at import, so
-    that ``jax.distributed.initialize`` can still run after ``import tensejax``."""
+    when the default backend is the CPU and the call is not traced: XLA takes compile options only for a
+    top-level program, so under jit, grad or vmap of the caller's code the plain ``jax.jit`` runs (wrap
+    the outermost function in this ``jit`` to compile all of it with the options). The backend is looked
+    up at the first call, not at import, so that ``jax.distributed.initialize`` can still run after
+    ``import tensejax``."""
     if fun is None:
         return functools.partial(jit, **kwargs)
     return _Jit(fun, kwargs)
@@ -35,17 +38,20 @@ def jit(fun=None, **kwargs):
 
 class _Jit:
     def __init__(self, fun, kwargs):
-        functools.update_wrapper(self, fun)
+        functools.update_wrapper(self, fun, updated=())  # not fun.__dict__ (a wrapped _Jit's programs)
+        self.plain = jax.jit(fun, **kwargs)
         self._fun, self._kwargs = fun, kwargs
 
     @functools.cached_property
     def jitted(self):
-        """The ``jax.jit`` object (``lower``, ``trace``, ``clear_cache``, ...)."""
-        options = CPU_COMPILER_OPTIONS if jax.default_backend() == "cpu" else None
-        return jax.jit(self._fun, compiler_options=options, **self._kwargs)
+        """The ``jax.jit`` object of top-level calls (``lower``, ``trace``, ``clear_cache``, ...)."""
+        if jax.default_backend() != "cpu":
+            return self.plain
+        return jax.jit(self._fun, compiler_options=CPU_COMPILER_OPTIONS, **self._kwargs)
 
     def __call__(self, *args, **kwargs):
-        return self.jitted(*args, **kwargs)
+        traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves((args, kwargs)))
+        return (self.plain if traced else self.jitted)(*args, **kwargs)
 
     def lower(self, *args, **kwargs):
         return self.jitted.lower(*args, **kwargs)
