@@ -5,6 +5,7 @@ compiled once is loaded back wherever it is needed again, also after :func:`_rel
 The tests of the cache itself point it at their own folders.
 """
 
+import collections
 import gc
 import os
 import tempfile
@@ -22,6 +23,40 @@ from tensejax.cache import enable_persistent_cache  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)  # set here too, not only as a side effect of importing tensejax
 assert enable_persistent_cache() == CACHE
+
+
+# Seconds each test spends tracing, lowering and compiling (JAX's monitoring events; the notebook kernels
+# and command lines a test starts are not counted), summed into the report at the end of the session.
+_COMPILE_EVENTS = {
+    "/jax/core/compile/jaxpr_trace_duration": "trace",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+    "/jax/core/compile/backend_compile_duration": "compile",
+}
+_spent = collections.defaultdict(collections.Counter)
+_current = ["(collection)"]
+
+
+def _on_event(name, seconds, **_):
+    if name in _COMPILE_EVENTS:
+        _spent[_current[0]][_COMPILE_EVENTS[name]] += seconds
+
+
+jax.monitoring.register_event_duration_secs_listener(_on_event)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    _current[0] = item.nodeid
+
+
+def pytest_terminal_summary(terminalreporter):
+    total = sum(_spent.values(), collections.Counter())
+    terminalreporter.section("time spent compiling (this process)")
+    terminalreporter.write_line("  ".join(f"{k} {v:.0f} s" for k, v in sorted(total.items())))
+    worst = sorted(_spent.items(), key=lambda kv: -sum(kv[1].values()))[:15]
+    for test, c in worst:
+        parts = ", ".join(f"{k} {v:.1f}" for k, v in sorted(c.items()))
+        terminalreporter.write_line(f"{sum(c.values()):7.1f} s  {test}  ({parts})")
 
 
 MAPPINGS_BEFORE_CLEARING = 30_000  # of vm.max_map_count = 65,530 on the CI machine

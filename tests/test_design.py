@@ -65,12 +65,10 @@ def test_gradient_matches_jaxopt_reverse_mode_implicit_differentiation(problems)
         return reduced_hessian_min_eig(J[:9, :9], J[9:12, :9])
 
     free = {k: jnp.asarray(float(getattr(p.initial, k))) for k in p.free}
-    # op by op (the same derivative): its one-jit compile was where full runs first crashed, before the
-    # memory-mapping limit behind those crashes was found (tests/conftest.py)
-    g_jaxopt = jax.grad(margin)(free)
+    jaxopt_value, g_jaxopt = tensejax.jit(jax.value_and_grad(margin))(free)
     value, failed, g = D.evaluate(p, p.initial)
     assert int(failed) == 0
-    np.testing.assert_allclose(float(value), float(jax.jit(margin)(free)), rtol=1e-10)  # same equilibrium
+    np.testing.assert_allclose(float(value), float(jaxopt_value), rtol=1e-10)  # same equilibrium
     for k in p.free:  # two exact implementations of the same derivative: round-off only
         np.testing.assert_allclose(float(getattr(g, k)), float(g_jaxopt[k]), rtol=1e-8, atol=1e-12)
 

@@ -237,7 +237,7 @@ def central_differences(theta, solver, out):
 
 @pytest.fixture(scope="module")
 def jac():
-    return jax.jit(jax.jacfwd(effector))
+    return tj.jit(jax.jacfwd(effector))
 
 
 def test_jacfwd_and_grad_match_finite_differences(jac):
@@ -247,7 +247,7 @@ def test_jacfwd_and_grad_match_finite_differences(jac):
     # rtol 1e-6 of the largest entry: FD truncation and rounding are ~1e-9 (see EPS)
     np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-6 * np.max(np.abs(fd)))
     w = np.array([0.3, -0.5, 1.0])
-    g = jax.jit(jax.grad(lambda th: effector(th) @ w))(jnp.array(THETA))
+    g = tj.jit(jax.grad(lambda th: effector(th) @ w))(jnp.array(THETA))
     np.testing.assert_allclose(g, w @ J, rtol=1e-10, atol=1e-12)
 
 
@@ -268,7 +268,7 @@ def test_hessian_matches_finite_differences_of_the_gradient(jac):
     def z(r):
         return effector(jnp.concatenate([r, jnp.array(THETA[3:])]))[2]
 
-    H = np.asarray(jax.jit(jax.hessian(z))(jnp.array(THETA[:3])))
+    H = np.asarray(tj.jit(jax.hessian(z))(jnp.array(THETA[:3])))
     fd = np.stack(
         [
             (np.asarray(jac(jnp.array(THETA + EPS * e)))[2, :3] - np.asarray(jac(jnp.array(THETA - EPS * e)))[2, :3])
@@ -290,7 +290,7 @@ def test_inverse_gradients():
 
     theta = THETA.copy()
     theta[:3] = [0.1, -0.2, 2.0]
-    J = jax.jit(jax.jacfwd(actuators))
+    J = tj.jit(jax.jacfwd(actuators))
     fd = central_differences(theta, tj.inverse, lambda e: e.rho)
     Jl = np.asarray(J(jnp.array(theta)))
     np.testing.assert_allclose(Jl, fd, rtol=1e-6, atol=1e-6 * np.max(np.abs(fd)))

@@ -12,7 +12,7 @@ import jax
 import numpy as np
 import pytest
 
-from tensejax import Params, inverse
+from tensejax import Params, inverse, jit
 from tensejax.cli import run
 from tensejax.loads import DOWN, SMOOTH_LIMITS, allowable_forces, force_map, limit_load
 from tensejax.mechanisms import pups3_closed as closed
@@ -114,7 +114,7 @@ def test_payload_is_differentiable_in_L():
         p = Params(L=L)
         return limit_load(inverse(x, p).rho, p, DOWN, reason=reason, guess=guess)
 
-    f = jax.jit(jax.value_and_grad(payload))  # one program for the value and the derivative
+    f = jit(jax.value_and_grad(payload))  # one program for the value and the derivative
     L0, h = 0.5**0.5, 1e-5
     value, grad = (float(v) for v in f(L0))
     assert guess <= value <= guess + RES

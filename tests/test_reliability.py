@@ -60,7 +60,7 @@ def program(K, rho):
 
 @pytest.fixture(scope="module")
 def lowered():
-    return jax.jit(program).lower(1.0, BATCHES["outside"])
+    return tj.jit(program).lower(1.0, BATCHES["outside"])
 
 
 @pytest.fixture(scope="module")
@@ -298,7 +298,7 @@ SHARDED = textwrap.dedent(
 
     out = {}
     for k in (2, 4):
-        x, C, g, dx = (np.asarray(a) for a in jax.jit(checks, static_argnums=1)(1.0, tuple(jax.devices()[:k])))
+        x, C, g, dx = (np.asarray(a) for a in tj.jit(checks, static_argnums=1)(1.0, tuple(jax.devices()[:k])))
         ok = np.isfinite(x).all(axis=1)
         asym = float(np.nanmax(np.abs(C - C.swapaxes(1, 2))))
         out[k] = {"grad": float(g), "sum_dx": float(np.sum(dx[ok, 2])), "ok": int(ok.sum()), "C_asym": asym,

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tensejax import Params, Status, cli, closed
+from tensejax import Params, Status, cli, closed, jit
 from tensejax import stiffness as st
 
 ROWS = 6
@@ -115,7 +115,7 @@ def test_gradients_of_stiffness_agree_with_finite_differences():
         comp = st.compliance(rho[None], Params(K=K, L=L, m=MG / 9.81))
         return jnp.sum(weights * K * st.axis_stiffness(comp, K)[0])
 
-    g_rho, g_K, g_L = jax.grad(f, argnums=(0, 1, 2))(jnp.asarray(rho0), 1.0, L0)
+    g_rho, g_K, g_L = jit(jax.grad(f, argnums=(0, 1, 2)))(jnp.asarray(rho0), 1.0, L0)
     s = np.array([1, -1, 0, 0, 0, 0]) * h
     t = np.array([0, 0, 1, -1, 0, 0]) * h
     u = np.array([0, 0, 0, 0, 1, -1]) * h

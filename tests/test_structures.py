@@ -96,8 +96,8 @@ def test_pups3_gradients_match_hand_model(pups3):
         return tj.solve(rho, tj.Params(K=K, m=m)).x
 
     # the points are independent: the jacobian of the sum over points stacks the per-point jacobians
-    j_ours = jax.jacfwd(lambda r, K: ours(r, K).sum(0), argnums=(0, 1))(rho, 1.0)
-    j_hand = jax.jacfwd(lambda r, K: hand(r, K).sum(0), argnums=(0, 1))(rho, 1.0)
+    j_ours = tj.jit(jax.jacfwd(lambda r, K: ours(r, K).sum(0), argnums=(0, 1)))(rho, 1.0)
+    j_hand = tj.jit(jax.jacfwd(lambda r, K: hand(r, K).sum(0), argnums=(0, 1)))(rho, 1.0)
     np.testing.assert_allclose(np.asarray(j_ours[0]), np.asarray(j_hand[0]), atol=1e-9)
     np.testing.assert_allclose(np.asarray(j_ours[1]), np.asarray(j_hand[1]), atol=1e-9)
 

@@ -14,7 +14,7 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 
-from tensejax import Params, Status, plot
+from tensejax import Params, Status, jit, plot
 from tensejax.cli import run
 from tensejax.mechanisms import pups3
 from tensejax.mechanisms.pups3 import MODEL, Loads
@@ -153,7 +153,7 @@ def test_frequency_derivative_matches_central_differences():
     against central differences with h = 1e-5 (truncation ~h^2, rounding ~1e-16 / h)."""
     f = lambda L: modes(RHO, Params(m=0.1, g=0.0, L=L)).omega  # noqa: E731
     L0, h = 0.5**0.5, 1e-5
-    exact = np.asarray(jax.jacfwd(f)(L0))
+    exact = np.asarray(jit(jax.jacfwd(f))(L0))
     fd = (np.asarray(f(L0 + h)) - np.asarray(f(L0 - h))) / (2 * h)
     np.testing.assert_allclose(exact, fd, rtol=1e-6, atol=1e-8)
 
