@@ -265,7 +265,7 @@ def _split(model: Model, z, theta, inverse: bool):
     return z[:n], z[n : n + m], u
 
 
-@partial(jax.jit, static_argnums=(0, 1))
+@partial(jax.jit, static_argnums=(0, 1))  # traced once per program, not at each of its call sites
 def kkt_residual(model: Model, inverse: bool, z, theta):
     """F(z) = [d eta/dq ; phi] (Eq. 14), plus ``output - x`` (Eq. 16) for the inverse problem."""
     q, lam, u = _split(model, z, theta, inverse)
