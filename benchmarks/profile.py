@@ -19,12 +19,11 @@ float64 peak is a dense matmul measured in the same run.
 from __future__ import annotations
 
 import argparse
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from equilibrium import MG, inputs  # benchmarks/equilibrium.py, beside this script
+from equilibrium import MG, inputs, timed  # benchmarks/equilibrium.py, beside this script
 from report import emit, machine
 
 import tensejax as tj
@@ -35,17 +34,6 @@ from tensejax.mechanisms.pups3 import MODEL, Params, zero_loads
 N_Z = MODEL.n_q + MODEL.n_constraints  # 12 unknowns
 N_REDUCED = MODEL.n_q - MODEL.n_constraints  # 6: the reduced Hessian
 SWEEPS = 8  # jacobi_eigh's default
-
-
-def timed(fn, args, repeat):
-    """Best wall time of ``fn(*args)`` over ``repeat`` runs after one to compile."""
-    jax.block_until_ready(fn(*args))
-    best = np.inf
-    for _ in range(repeat):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def phases(params):
@@ -104,7 +92,8 @@ def jacobi_flops(n: int, sweeps: int) -> float:
 
 def peak_gflops(repeat: int) -> float:
     a = jnp.asarray(np.random.default_rng(0).standard_normal((2048, 2048)))
-    t = timed(jax.jit(lambda a: a @ a), (a,), repeat)
+    matmul = jax.jit(lambda a: a @ a)
+    _, t = timed(lambda: matmul(a), repeat)
     return 2 * 2048**3 / t / 1e9
 
 
@@ -117,9 +106,7 @@ def main() -> None:
 
     params = Params(m=MG / Params().g)
     rho = jnp.asarray(inputs(args.n))
-    solve = lambda rho: tj.solve(rho, params)  # noqa: E731
-    t_solve = timed(solve, (rho,), args.repeat)
-    e = solve(rho)
+    e, t_solve = timed(lambda: tj.solve(rho, params), args.repeat)
     ok = np.asarray(e.status) == tj.Status.CONVERGED
     z = jnp.concatenate([e.q, e.lam], axis=1)
     iterations = float(np.mean(np.asarray(e.iterations)[ok]))
@@ -129,7 +116,7 @@ def main() -> None:
     out, flops = {}, {}
     for name, fn in phases(params).items():
         batched = tj.jit(lambda z, rho, J, fn=fn: map_batched(fn, (z, rho, J), (args.n,), DEFAULT_CHUNK))
-        out[name] = timed(batched, (z, rho, J), args.repeat) / args.n * 1e6
+        out[name] = timed(lambda b=batched: b(z, rho, J), args.repeat)[1] / args.n * 1e6
         single = tj.jit(fn).lower(z[0], rho[0], J[0]).compile().cost_analysis()
         flops[name] = float(single.get("flops", 0.0))
     flops["lu_13_rhs"], flops["lu_2_rhs"] = lu_flops(N_Z, 13), lu_flops(N_Z, 2)
