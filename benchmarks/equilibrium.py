@@ -25,7 +25,7 @@ from report import emit  # benchmarks/report.py, beside this script
 import tensejax as tj
 from tensejax import closed
 from tensejax.batch import DEFAULT_CHUNK, map_batched
-from tensejax.equilibrium import kkt_residual, multipliers
+from tensejax.kkt import kkt_residual, multipliers
 from tensejax.mechanisms.pups3 import MODEL, Params, zero_loads
 
 MG = 0.02  # m g in units of K

@@ -27,7 +27,7 @@ import scipy.optimize
 from report import emit  # benchmarks/report.py, beside this script
 
 import tensejax
-from tensejax.equilibrium import actuator_force, kkt_residual
+from tensejax.kkt import actuator_force, kkt_residual
 from tensejax.loads import MAX_CORRECTION, allowable_forces, default_grid, direction
 from tensejax.mechanisms.pups3 import MODEL, Loads
 

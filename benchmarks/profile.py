@@ -27,7 +27,7 @@ from equilibrium import MG, inputs, timed  # benchmarks/equilibrium.py, beside t
 from report import emit, machine
 
 import tensejax as tj
-from tensejax import equilibrium as eq
+from tensejax import kkt, linalg
 from tensejax.batch import DEFAULT_CHUNK, map_batched
 from tensejax.mechanisms.pups3 import MODEL, Params, zero_loads
 
@@ -50,25 +50,25 @@ def phases(params):
 
     def warm(z, rho, J):
         q0, _ = MODEL.warm_start(rho, params)
-        return eq.multipliers(MODEL, q0, rho, *ref)
+        return kkt.multipliers(MODEL, q0, rho, *ref)
 
     def linearise(z, rho, J):
-        return eq.linearise(MODEL, False, z, theta0(rho), theta1(rho), 1.0)
+        return kkt.linearise(MODEL, False, z, theta0(rho), theta1(rho), 1.0)
 
     def lu(k):
-        return lambda z, rho, J: eq.lu_solve(J, jnp.ones((N_Z, k)) * z[:, None])
+        return lambda z, rho, J: linalg.lu_solve(J, jnp.ones((N_Z, k)) * z[:, None])
 
     def residual(z, rho, J):
-        return eq.kkt_residual(MODEL, False, z, theta1(rho))
+        return kkt.kkt_residual(MODEL, False, z, theta1(rho))
 
     def check(z, rho, J):
-        return eq._check(MODEL, False, "exact", z, theta1(rho), J)
+        return kkt.point_status(MODEL, False, "exact", z, theta1(rho), J)
 
     def epilogue(z, rho, J):
-        _, J = eq.kkt_matrix(MODEL, False, z, theta1(rho))
+        _, J = kkt.kkt_matrix(MODEL, False, z, theta1(rho))
         n = MODEL.n_q
         q, lam = z[:n], z[n:]
-        return eq.reduced_hessian_min_eig(J[:n, :n], J[n:, :n]), eq.actuator_force(MODEL, q, lam, rho, params, loads)
+        return kkt.reduced_hessian_min_eig(J[:n, :n], J[n:, :n]), kkt.actuator_force(MODEL, q, lam, rho, params, loads)
 
     return {
         "warm_start": warm,
@@ -110,7 +110,7 @@ def main() -> None:
     ok = np.asarray(e.status) == tj.Status.CONVERGED
     z = jnp.concatenate([e.q, e.lam], axis=1)
     iterations = float(np.mean(np.asarray(e.iterations)[ok]))
-    kkt = jax.vmap(lambda z, rho: eq.kkt_matrix(MODEL, False, z, (rho, params, zero_loads()))[1])
+    kkt = jax.vmap(lambda z, rho: kkt.kkt_matrix(MODEL, False, z, (rho, params, zero_loads()))[1])
     J = tj.jit(kkt)(z, rho)
 
     out, flops = {}, {}

@@ -25,7 +25,7 @@ from report import emit  # benchmarks/report.py, beside this script
 import tensejax
 from tensejax import Params, Status
 from tensejax import workspace as ws
-from tensejax.equilibrium import kkt_residual, multipliers
+from tensejax.kkt import kkt_residual, multipliers
 from tensejax.mechanisms import pups3
 
 

@@ -12,9 +12,10 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_cpu_enable_async_dispatch", False)
 
 from .batch import jit  # noqa: E402
-from .equilibrium import Equilibrium, Options, Status  # noqa: E402
+from .continuation import Options  # noqa: E402
 from .mechanisms import pups3_closed as closed  # noqa: E402
 from .mechanisms.pups3 import Loads, Params  # noqa: E402
+from .solution import Equilibrium, Status  # noqa: E402
 from .statics import inverse, solve  # noqa: E402
 
 __all__ = ["Equilibrium", "Loads", "Options", "Params", "Status", "closed", "inverse", "jit", "solve"]

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec
 
-# Points per vmapped chunk. The solver loop holds no LAPACK custom call (see equilibrium.lu_solve), so
+# Points per vmapped chunk. The solver loop holds no LAPACK custom call (see linalg.lu_solve), so
 # larger chunks no longer wedge the XLA CPU runtime, but they are slower per point on CPU (working set
 # beyond the caches; benchmarks/README.md), and a chunk runs as long as its slowest lane (a fold).
 DEFAULT_CHUNK = 256

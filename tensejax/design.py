@@ -29,9 +29,10 @@ import optax
 
 from . import stiffness
 from .batch import jit
-from .equilibrium import Options, Status
+from .continuation import Options
 from .mechanisms.pups3 import SQRT3, Params
 from .mechanisms.pups3_closed import HOME
+from .solution import Status
 from .statics import inverse
 
 OPTIONS = Options(tol=1e-12)  # tight: central differences of the objectives check the gradients to 1e-6

@@ -21,11 +21,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from .batch import DEFAULT_CHUNK
-from .equilibrium import Options, Status
+from .continuation import Options
 from .mechanisms.pups3 import Params, warm_start
+from .solution import Status
 from .statics import solve, validate_params
 
-#: why the magnitude could not grow further, per :class:`~tensejax.equilibrium.Status`
+#: why the magnitude could not grow further, per :class:`~tensejax.solution.Status`
 REASONS = {
     Status.CABLE_SLACK: "cable_slack",
     Status.ACTUATOR_IN_TENSION: "actuator_in_tension",
@@ -48,7 +49,7 @@ MAX_CORRECTION = 0.05
 def continuation_options(criterion: str, f_max: float, resolution: float, gravity: bool = False) -> Options:
     """Solver options of :func:`allowable_forces`. Without gravity the smallest load-factor increment
     brackets the limit to ``resolution``: continuation stops with the limit in (t, t + dt) f_max,
-    dt < 2 min_increment (see :func:`tensejax.equilibrium.continuation`)."""
+    dt < 2 min_increment (see :func:`tensejax.continuation.continuation`)."""
     opts = Options(criterion=criterion, max_correction=MAX_CORRECTION)
     return opts if gravity else opts._replace(min_increment=resolution / (2.0 * f_max))
 
@@ -59,7 +60,7 @@ class AllowableForces(NamedTuple):
     v1 (n1,), v2 (n2,): direction angles (Eq. 17), radians; max_force (..., n1, n2): the largest admissible
     ||f_T|| / K, to within ``resolution`` below the limit (leading axes: the configurations of a batch);
     status (..., n1, n2): the
-    :class:`~tensejax.equilibrium.Status` that stopped it (``reason`` gives the strings).
+    :class:`~tensejax.solution.Status` that stopped it (``reason`` gives the strings).
     """
 
     v1: np.ndarray
@@ -262,7 +263,7 @@ def pose_slice(
     height z, ``POSE_CHUNK`` poses per call (one compiled shape whatever n). Default extent: the
     half-width of the square about the Z axis that holds the unloaded slice (Sec. 4.6,
     :func:`~tensejax.workspace.slice_grid`)."""
-    from .equilibrium import Status as S
+    from .solution import Status as S
     from .statics import inverse
     from .workspace import Range, slice_grid
 
@@ -376,7 +377,8 @@ def _limit_condition(reason: int, z, rho, params, loads, index):
     """The scalar that crosses zero at the limit: the slackening cable's multiplier, the actuator force
     going into tension, the smallest reduced-Hessian eigenvalue (loss of stability) or, at a fold, the
     determinant of the reduced Hessian (the KKT matrix turns singular there)."""
-    from .equilibrium import actuator_force, eigvalsh, lagrangian, reduced_hessian
+    from .kkt import actuator_force, lagrangian
+    from .linalg import eigvalsh, reduced_hessian
     from .mechanisms.pups3 import MODEL
 
     q, lam = z[:9], z[9:]
@@ -400,7 +402,10 @@ def limit_load(
     ``jax.lax.custom_root``: differentiable in rho, every Params leaf and d, forward and reverse, by the
     implicit function theorem. Where the limit is a jump the magnitude is not a smooth function of the
     parameters, and this function refuses it (ValueError)."""
-    from .equilibrium import Options, kkt_residual, linear_solve, solve_direct
+    from .continuation import Options
+    from .equilibrium import solve_direct
+    from .kkt import kkt_residual
+    from .linalg import linear_solve
     from .mechanisms.pups3 import MODEL, Loads
 
     if int(reason) not in [int(r) for r in SMOOTH_LIMITS]:

@@ -38,8 +38,8 @@ def mechanism_3d(equilibrium, *, params, tripod: bool = True, ax=None, title: st
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
 
-    from .equilibrium import Status
     from .mechanisms.pups3 import base_nodes, tripod_apex
+    from .solution import Status
 
     a, c = np.asarray(equilibrium.nodes["A"], dtype=float), np.asarray(equilibrium.nodes["C"], dtype=float)
     if a.shape != (3, 3):
@@ -432,8 +432,8 @@ def structure_3d(structure, equilibrium=None, *, names: bool = False, ax=None, t
     from matplotlib.lines import Line2D
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from .equilibrium import Status
     from .mechanisms.nodal import support_basis
+    from .solution import Status
 
     s = getattr(structure, "structure", structure)
     x = np.asarray(s.positions if equilibrium is None else equilibrium.nodes, dtype=float)

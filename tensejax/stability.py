@@ -81,7 +81,7 @@ def singularity_approach(rho_path, params=None) -> dict:
     """Along actuator inputs rho_path (m, 3) approaching a singular configuration: S1 (Eq. 25), det A and
     det B (Eqs. 35-36), the norm and smallest singular value of J_D (Eq. 30), and at the equilibrium the
     smallest singular value of the 12 x 12 KKT matrix and the smallest reduced-Hessian eigenvalue."""
-    from .equilibrium import kkt_residual
+    from .kkt import kkt_residual
     from .mechanisms.pups3 import MODEL, Params, zero_loads
     from .statics import solve
 

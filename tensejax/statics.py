@@ -1,7 +1,7 @@
 """Direct and inverse static problems of the 3-PUPS (Sec. 3.1, 3.2), batched and differentiable.
 
 ``solve`` and ``inverse`` accept any leading batch shape, validate what can be validated before
-tracing, and return an :class:`~tensejax.equilibrium.Equilibrium` with a status per point.
+tracing, and return an :class:`~tensejax.solution.Equilibrium` with a status per point.
 """
 
 from __future__ import annotations
@@ -11,8 +11,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
-from .equilibrium import Equilibrium, Options, Status, solve_direct, solve_inverse
+from .continuation import Options
+from .equilibrium import solve_direct, solve_inverse
 from .mechanisms.pups3 import MODEL, Loads, Params
+from .solution import Equilibrium, Status
 
 
 def _concrete(a) -> bool:

@@ -21,11 +21,15 @@ import numpy as np
 
 from . import statics
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
-from .equilibrium import Equilibrium, Options, Status, detached_unless, jacobi_eigh, kkt_matrix, linear_solve
+from .continuation import Options
+from .equilibrium import detached_unless
+from .kkt import kkt_matrix
+from .linalg import jacobi_eigh, linear_solve
 from .mechanisms import pups3
 from .mechanisms import pups3_closed as closed
 from .mechanisms.pups3 import Params
 from .model import Model
+from .solution import Equilibrium, Status
 
 
 class Compliance(NamedTuple):
@@ -51,7 +55,7 @@ def node_response(model: Model, node_map, q, lam, u, params, loads) -> jax.Array
 
     ``node_map(q, u) -> (n_c,)`` gives the loaded node coordinates c whose conjugate forces f enter
     the energy as ``-f^T c``. Differentiable in every argument (through J and G), forward and reverse
-    (:func:`~tensejax.equilibrium.linear_solve`, no LAPACK call: batchable and shardable).
+    (:func:`~tensejax.linalg.linear_solve`, no LAPACK call: batchable and shardable).
     """
     _, J = kkt_matrix(model, False, jnp.concatenate([q, lam]), (u, params, loads))
     G = jax.jacfwd(node_map)(q, u)

@@ -391,7 +391,7 @@ def sweep(
                 progress(1)
     _barrier("done")
     complete = _consolidate(out, manifest) if rank == 0 else None
-    from .equilibrium import Status
+    from .solution import Status
 
     return {
         "out": str(out),

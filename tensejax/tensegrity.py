@@ -19,20 +19,14 @@ import numpy as np
 from . import loads, vibrations
 from . import structure as description
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, jit, map_points
-from .equilibrium import (
-    Equilibrium,
-    Options,
-    Status,
-    detached_unless,
-    kkt_residual,
-    reduced_hessian_min_eig,
-    solve_direct,
-    solve_inverse,
-)
+from .continuation import Options
+from .equilibrium import detached_unless, solve_direct, solve_inverse
+from .kkt import kkt_residual, reduced_hessian_min_eig
 from .mechanisms import nodal
 from .mechanisms.nodal import StructureParams
 from .model import Model
 from .relax import relax
+from .solution import Equilibrium, Status
 from .statics import _finish, _options
 from .stiffness import node_response
 

@@ -27,10 +27,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
-from .equilibrium import Equilibrium, Status, eigvalsh, jacobi_eigh, lagrangian, linear_solve, tangent_basis
+from .kkt import lagrangian
+from .linalg import eigvalsh, jacobi_eigh, linear_solve, tangent_basis
 from .mechanisms import pups3
 from .mechanisms.pups3 import Loads, Params
 from .model import Model
+from .solution import Equilibrium, Status
 
 # --- linear algebra (vmap-safe: no LAPACK) ---------------------------------------------------------
 
@@ -50,7 +52,7 @@ def cholesky(S: jax.Array) -> jax.Array:
 def generalised_eigh(H: jax.Array, M: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Eigenvalues w (ascending) and M-orthonormal eigenvectors V (columns) of H V = M V diag(w), H
     symmetric, M symmetric positive definite: S = L^-1 H L^-T with M = L L^T, then Jacobi (values
-    differentiated by perturbation theory, :func:`~tensejax.equilibrium.eigvalsh`; the vectors are
+    differentiated by perturbation theory, :func:`~tensejax.linalg.eigvalsh`; the vectors are
     returned without derivatives)."""
     L = cholesky(M)
     S = linear_solve(L, linear_solve(L, H).T)
@@ -114,8 +116,8 @@ class Modes(NamedTuple):
 
     omega2 (..., k): omega^2, ascending; omega (..., k) in rad/s and frequencies_hz (..., k) =
     omega / 2 pi, NaN where omega^2 < 0 or the equilibrium failed; modes (..., k, 9): mode shapes in q,
-    unit modal mass; status (...): the equilibrium's :class:`~tensejax.equilibrium.Status`, UNSTABLE
-    where some omega^2 <= 0; equilibrium: the :class:`~tensejax.equilibrium.Equilibrium`.
+    unit modal mass; status (...): the equilibrium's :class:`~tensejax.solution.Status`, UNSTABLE
+    where some omega^2 <= 0; equilibrium: the :class:`~tensejax.solution.Equilibrium`.
     """
 
     omega2: jax.Array

@@ -174,7 +174,7 @@ def loaded_workspace(
     point). Returns the points, statuses, rho, the inside mask, the volume (count * spacing^3) and the
     unloaded count on the same grid for a like-for-like comparison.
     """
-    from .equilibrium import Status
+    from .solution import Status
     from .statics import inverse
 
     axes, grid, candidate = _loaded_grid(r, spacing, pad)

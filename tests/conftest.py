@@ -19,6 +19,15 @@ os.environ["TENSEJAX_CACHE_DIR"] = os.environ["JAX_COMPILATION_CACHE_DIR"] = CAC
 import jax  # noqa: E402
 
 import tensejax  # noqa: E402, F401
+from tensejax.batch import CPU_COMPILER_OPTIONS  # noqa: E402
+
+# tensejax compiles its own top-level programs with CPU_COMPILER_OPTIONS; a program that a test's
+# transformation nests (eager jax.jacfwd of tensejax.solve, as in notebook 01) compiles with XLA's
+# defaults, which take ~1.5x as long for the same code. The tests pass the options as process-wide flags
+# too, before the CPU backend starts, to this process and every process it starts (notebook kernels, the
+# command line, worker interpreters: tests that set XLA_FLAGS for a subprocess append to XLA_CPU_FLAGS).
+XLA_CPU_FLAGS = " ".join(f"--{k}={str(v).lower()}" for k, v in CPU_COMPILER_OPTIONS.items())
+os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {XLA_CPU_FLAGS}".strip()
 from tensejax.cache import enable_persistent_cache  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)  # set here too, not only as a side effect of importing tensejax

@@ -76,7 +76,8 @@ def test_sharded_over_several_devices_equals_one_device(reference, devices):
     """10 points over 2 devices (5/5) or 4 (padded, 3/3/3/3), chunks of 2. Two CPU devices on two cores
     once wedged the runtime (a LAPACK call after the solver loop): the timeout turns a hang into a failure."""
     # the device count must be fixed before jax initialises: run in a fresh interpreter
-    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={devices}"
+    env = dict(os.environ, XLA_FLAGS=flags)
     args = [sys.executable, "-c", SHARDED, json.dumps(RHO.tolist()), ",".join(FIELDS)]
     run = subprocess.run(args, env=env, capture_output=True, text=True, check=True, timeout=900)
     result = json.loads(run.stdout.strip().splitlines()[-1])

@@ -15,7 +15,7 @@ import pytest
 import tensejax
 from tensejax import Params, Status, loads
 from tensejax.cli import run
-from tensejax.equilibrium import kkt_residual
+from tensejax.kkt import kkt_residual
 from tensejax.loads import REASONS, allowable_forces, continuation_options, default_grid, direction
 from tensejax.mechanisms.pups3 import MODEL, Loads
 

@@ -312,7 +312,7 @@ SHARDED = textwrap.dedent(
 def test_jacfwd_grad_and_compliance_sharded_over_2_and_4_devices():
     """1024 points (two failed) over 2 and 4 forced CPU devices in one fresh interpreter: jax.jacfwd and
     jax.grad through the sharded batched solve, and the compliance; the timeout turns a hang into a failure."""
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
+    env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4")
     # two compilations of the differentiated solver (~750 s on the 2 shared cores at load 11, far less idle)
     done = subprocess.run([sys.executable, "-c", SHARDED], env=env, capture_output=True, text=True, timeout=1800)
     assert done.returncode == 0, done.stderr[-3000:]

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tensejax.equilibrium import eigvalsh, jacobi_eigh, lu_solve, positive_definite, reduced_hessian
+from tensejax.linalg import eigvalsh, jacobi_eigh, lu_solve, positive_definite, reduced_hessian
 
 RNG = np.random.default_rng(7)
 

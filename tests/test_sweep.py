@@ -45,8 +45,7 @@ print(json.dumps(summary))
 
 
 def _child(*args: str) -> subprocess.Popen:
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}  # TENSEJAX_NO_CACHE (conftest) is inherited
-    env.pop("XLA_FLAGS", None)
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}  # the cache and XLA_FLAGS of conftest are inherited
     cmd = [sys.executable, "-c", CHILD, *args]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

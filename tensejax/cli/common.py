@@ -137,7 +137,7 @@ def structure_from(args):
     """(Tensegrity, inputs dict, node loads dict or None) from ``--structure``, ``--input`` and
     ``--force``; InvalidInput for a file or value the user must change."""
     from .. import tensegrity
-    from ..equilibrium import Status
+    from ..solution import Status
 
     if getattr(args, "rho", None) is not None:
         raise InvalidInput("--rho is for the 3-PUPS; a structure takes --input NAME=VALUE")

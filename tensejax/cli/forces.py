@@ -20,8 +20,8 @@ def _emit(d: dict, target: str) -> None:
 
 def _cmd_map(args, params) -> int:
     from .. import loads
-    from ..equilibrium import Status
     from ..progress import Progress
+    from ..solution import Status
 
     if args.z is None:
         raise InvalidInput("--map needs --z Z, the height of the slice")

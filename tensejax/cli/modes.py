@@ -21,7 +21,7 @@ from .common import (
 def modes_dict(r, position: str):
     """(status, the JSON object of ``tensejax modes``) for one point of a :class:`~tensejax.vibrations.Modes`;
     ``position`` names the key of the effector position (``x`` for the 3-PUPS, ``output`` for a structure)."""
-    from ..equilibrium import Status
+    from ..solution import Status
 
     status = Status(int(r.status))
     return status, {
@@ -37,7 +37,7 @@ def modes_dict(r, position: str):
 def _cmd_structure_modes(args) -> int:
     """``tensejax modes --structure FILE``: the same keys for a described structure (node masses)."""
     from .. import tensegrity
-    from ..equilibrium import Status
+    from ..solution import Status
 
     t, inputs, loads = structure_from(args)
     r = tensegrity.modes(t, inputs, loads=loads, criterion=args.criterion)
@@ -48,7 +48,7 @@ def _cmd_structure_modes(args) -> int:
 
 def _cmd_modes(args) -> int:
     from .. import vibrations
-    from ..equilibrium import Status
+    from ..solution import Status
 
     if args.structure:
         return _cmd_structure_modes(args)

@@ -17,9 +17,9 @@ def _cmd_selfstress(args) -> int:
     positions = None
     if args.at_equilibrium:
         from .. import tensegrity
-        from ..equilibrium import Status
         from ..mechanisms import nodal
         from ..progress import Progress
+        from ..solution import Status
 
         with Progress("equilibrium from the drawing", 1) as bar:
             t = tensegrity.prepare(s)

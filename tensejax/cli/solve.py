@@ -21,7 +21,7 @@ from .common import (
 
 def equilibrium_dict(e) -> dict:
     """The JSON object of one equilibrium (keys of ``tensejax solve --json``)."""
-    from ..equilibrium import Status
+    from ..solution import Status
 
     return {
         "status": Status(int(e.status)).name.lower(),
@@ -44,7 +44,7 @@ def equilibrium_dict(e) -> dict:
 
 def structure_dict(t, e) -> dict:
     """The JSON object of one equilibrium of a structure (keys of ``tensejax solve --structure --json``)."""
-    from ..equilibrium import Status
+    from ..solution import Status
 
     s = t.structure
     return {

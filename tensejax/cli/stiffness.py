@@ -23,7 +23,7 @@ from .common import (
 def _stiffness_dict(comp, params, method: str, df) -> dict:
     """The JSON object of ``tensejax stiffness --json`` at one configuration."""
     from .. import stiffness
-    from ..equilibrium import Status
+    from ..solution import Status
 
     status = Status(int(comp.status))
     pr = stiffness.principal(comp, params.K)
@@ -52,7 +52,7 @@ def _stiffness_dict(comp, params, method: str, df) -> dict:
 def _cmd_structure_stiffness(args) -> int:
     """``tensejax stiffness --structure FILE --node NAME``: the keys of the 3-PUPS's for one node."""
     from .. import tensegrity
-    from ..equilibrium import Status
+    from ..solution import Status
 
     if args.node is None:
         raise InvalidInput("--structure needs --node NAME (the node whose stiffness is computed)")

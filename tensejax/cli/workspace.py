@@ -9,8 +9,8 @@ from .common import InvalidInput, add_params, finite_float, loads_from, params_f
 
 def _cmd_workspace(args) -> int:
     from .. import workspace as ws
-    from ..equilibrium import Status
     from ..progress import Progress
+    from ..solution import Status
 
     rng = ws.validate_range(ws.Range(L=args.L, rho_min=args.rho_min, rho_max=args.rho_max))
     if args.actuator:

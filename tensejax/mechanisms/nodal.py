@@ -27,8 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..equilibrium import Status
 from ..model import Model
+from ..solution import Status
 from ..structure import Structure
 
 

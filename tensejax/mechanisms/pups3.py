@@ -14,8 +14,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..equilibrium import Status
 from ..model import Model
+from ..solution import Status
 from . import pups3_closed as closed
 
 SQRT3 = closed.SQRT3

@@ -1,0 +1,184 @@
+"""Load continuation (Sec. 3.3): from a reference equilibrium to the requested inputs and loads, a
+Broyden corrector for the whole load at once, then damped Newton with adaptive increments.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .kkt import kkt_residual, lerp, linearise, point_status
+from .linalg import lu_solve
+from .model import Model
+from .solution import Status
+
+
+class Options(NamedTuple):
+    """Solver options (static: changing one recompiles).
+
+    tol: absolute tolerance on the infinity norm of the KKT residual (Eq. 14).
+    increment_steps: Newton iterations allowed per continuation increment before it is halved.
+    max_step: largest infinity-norm Newton step (keeps the iteration on its branch).
+    min_increment: smallest load-factor increment before continuation gives up (fold resolution).
+    max_correction: largest corrector move in q away from the predictor before a step counts as a jump
+        (0.3 let a whole-load increment land past a fold on another branch; docs/reliability.md).
+    max_trips: cap on the total number of Newton iterations and continuation decisions per point.
+    broyden_steps: quasi-Newton iterations allowed to the first attempt, the whole load in one
+        increment (:func:`first_increment`); a point it does not settle goes through adaptive continuation.
+    criterion: ``"exact"`` stops continuation where the reduced Hessian loses definiteness;
+        ``"paper"`` only where Newton fails or jumps (Sec. 3.3, condition 3).
+    """
+
+    tol: float = 1e-10
+    increment_steps: int = 8
+    max_step: float = 0.5
+    min_increment: float = 1e-4
+    max_correction: float = 0.05
+    max_trips: int = 400
+    broyden_steps: int = 16
+    criterion: str = "exact"
+
+
+class _Trip(NamedTuple):
+    z: jax.Array  # current Newton iterate at load factor t_try
+    z_acc: jax.Array  # last accepted equilibrium
+    zdot_acc: jax.Array  # tangent dz/dt there
+    z_pred: jax.Array  # predictor of the current increment
+    t_acc: jax.Array
+    t_try: jax.Array
+    dt: jax.Array
+    k: jax.Array  # Newton iterations in this increment
+    trips: jax.Array
+    iterations: jax.Array
+    status: jax.Array
+    done: jax.Array
+    started: jax.Array  # whether the reference point (t = 0) has been accepted
+
+
+class Reached(NamedTuple):
+    """What :func:`continuation` returns: the last accepted equilibrium z at load factor t, why
+    continuation stopped (``status``, CONVERGED when t = 1) and the Newton (and quasi-Newton)
+    iterations it took."""
+
+    z: jax.Array
+    t: jax.Array
+    status: jax.Array
+    iterations: jax.Array
+
+
+def first_increment(model: Model, inverse: bool, z0, theta0, theta1, opts: Options):
+    """The corrector of the first increment, the whole load at once (for most points the only one):
+    the tangent predictor from the reference z0, then Broyden iterations at t = 1 starting from the
+    inverse of the reference's KKT matrix (one factorisation, then residuals only). Returns whether
+    the reference is admissible, the iterate reached, the predictor, the tangent dz/dt at the
+    reference, and the iteration count; :func:`continuation` tests or corrects the iterate."""
+    fun = partial(kkt_residual, model, inverse)
+    F0, J0, dF0 = linearise(model, inverse, z0, theta0, theta1, 0.0)
+    ok = (jnp.max(jnp.abs(F0)) <= opts.tol) & (
+        point_status(model, inverse, opts.criterion, z0, theta0, J0) == Status.CONVERGED
+    )
+    sol = lu_solve(J0, jnp.concatenate([jnp.eye(len(z0)), -dF0[:, None]], axis=1))
+    zdot = sol[:, -1]
+
+    def broyden(c):
+        z, F, H, k = c
+        dz = -H @ F
+        dz = dz * jnp.minimum(1.0, opts.max_step / jnp.max(jnp.abs(dz)))
+        z = z + dz
+        F_new = fun(z, theta1)
+        # Broyden's ("good") update of the inverse Jacobian: H y = dz afterwards
+        Hy = H @ (F_new - F)
+        d = dz @ Hy
+        H = H + jnp.where(d != 0.0, 1.0, 0.0) * jnp.outer(dz - Hy, dz @ H) / jnp.where(d != 0.0, d, 1.0)
+        return z, F_new, H, k + 1
+
+    def going(c):
+        r = jnp.max(jnp.abs(c[1]))
+        return (r > opts.tol) & (c[3] < opts.broyden_steps) & jnp.isfinite(r)
+
+    z_pred = z0 + zdot
+    z, _, _, k = jax.lax.while_loop(going, broyden, (z_pred, fun(z_pred, theta1), sol[:, :-1], 0))
+    return ok, z, z_pred, zdot, k
+
+
+def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options) -> Reached:
+    """Follow the equilibrium from theta0 (where z0 is one) to theta1 along theta(t) = lerp, t in [0, 1].
+
+    The first increment is the whole load, corrected by :func:`first_increment`; from there a flat
+    state machine, one Newton iteration or one decision per trip (so a batch costs the largest total
+    iteration count, not products of nested maxima): Newton corrects the iterate at t_try; once
+    converged, the point is accepted if it is near its tangent predictor (no jump) and admissible
+    (stable for the exact criterion, cables taut, actuators compressed), and the increment doubles;
+    otherwise, or after ``increment_steps`` iterations, the increment halves, down to
+    ``min_increment``. Returns the last accepted equilibrium, its load factor, and why it stopped
+    when ``t < 1``.
+    """
+    n = model.n_q
+
+    def body(s: _Trip) -> _Trip:
+        F, J, dFdt = linearise(model, inverse, s.z, theta0, theta1, s.t_try)
+        sol = lu_solve(J, -jnp.stack([F, dFdt], axis=1))
+        dz, zdot = sol[:, 0], sol[:, 1]
+        r = jnp.max(jnp.abs(F))
+        conv = r <= opts.tol
+        check = point_status(model, inverse, opts.criterion, s.z, lerp(theta0, theta1, s.t_try), J)
+        jump = s.started & (jnp.max(jnp.abs(s.z[:n] - s.z_pred[:n])) > opts.max_correction)
+        reason = jnp.where(jump, Status.JUMP, check)
+        accept = conv & (reason == Status.CONVERGED)
+        fail = (conv & ~accept) | (~conv & ((s.k >= opts.increment_steps) | ~jnp.isfinite(r)))
+        fail_reason = jnp.where(conv, reason, jnp.where(s.started, Status.FOLD, Status.MAX_STEPS))
+
+        t_acc = jnp.where(accept, s.t_try, s.t_acc)
+        # the Newton step at a converged point is free and small: take it (quadratic polish)
+        polish = jnp.where(jnp.max(jnp.abs(dz)) < 1e-8, dz, 0.0)
+        z_acc = jnp.where(accept, s.z + polish, s.z_acc)
+        zdot_acc = jnp.where(accept, zdot, s.zdot_acc)
+        finished = accept & (s.t_try >= 1.0)
+        dt = jnp.where(accept, jnp.where(s.started, 2.0 * s.dt, s.dt), jnp.where(fail, 0.5 * s.dt, s.dt))
+        dt = jnp.minimum(dt, 1.0 - t_acc)
+        gave_up = fail & (~s.started | (0.5 * s.dt < opts.min_increment))
+        new_increment = accept | fail
+        t_try = jnp.where(dt >= 1.0 - t_acc, 1.0, t_acc + dt)
+        z_pred = z_acc + (t_try - t_acc) * zdot_acc
+        step = dz * jnp.minimum(1.0, opts.max_step / jnp.max(jnp.abs(dz)))
+        return _Trip(
+            z=jnp.where(new_increment, z_pred, s.z + step),
+            z_acc=z_acc,
+            zdot_acc=zdot_acc,
+            z_pred=jnp.where(new_increment, z_pred, s.z_pred),
+            t_acc=t_acc,
+            t_try=jnp.where(new_increment, t_try, s.t_try),
+            dt=dt,
+            k=jnp.where(new_increment, 0, s.k + 1),
+            trips=s.trips + 1,
+            iterations=s.iterations + jnp.where(new_increment, 0, 1),
+            status=jnp.where(gave_up, fail_reason, jnp.where(finished, Status.CONVERGED, s.status)),
+            done=gave_up | finished,
+            started=s.started | accept,
+        )
+
+    # where the reference is admissible, the machine starts at the corrected first increment (t = 1);
+    # elsewhere at the reference (t = 0), whose first trip reports why it cannot be accepted
+    ok, z1, z_pred, zdot, k = first_increment(model, inverse, z0, theta0, theta1, opts)
+    zero = jnp.zeros(())
+    init = _Trip(
+        z=jnp.where(ok, z1, z0),
+        z_acc=z0,
+        zdot_acc=jnp.where(ok, zdot, 0.0),
+        z_pred=jnp.where(ok, z_pred, z0),
+        t_acc=zero,
+        t_try=jnp.where(ok, 1.0, zero),
+        dt=jnp.ones(()),
+        k=0,
+        trips=0,
+        iterations=jnp.where(ok, k, 0),
+        status=jnp.asarray(Status.MAX_STEPS, jnp.int32),
+        done=False,
+        started=ok,
+    )
+    s = jax.lax.while_loop(lambda s: ~s.done & (s.trips < opts.max_trips), body, init)
+    status = jnp.where(s.done, s.status, Status.MAX_TRIPS)  # stopped by the trip cap, not by a decision
+    return Reached(z=s.z_acc, t=s.t_acc, status=status, iterations=s.iterations)

@@ -1,0 +1,111 @@
+"""The KKT system of an equilibrium (Eqs. 13-14, Eq. 16 for the inverse problem): the Lagrangian, its
+residual F(z; theta), the KKT matrix J = dF/dz, and what is read off them at a point (multipliers,
+actuator forces, stability and admissibility).
+
+Unknowns ``z = (q, lambda)`` for the direct problem (Sec. 3.1) and ``z = (q, lambda, u)`` for the
+inverse problem (Sec. 3.2); ``theta = (u or x, params, loads)``.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from .linalg import eigvalsh, lu_solve, positive_definite, reduced_hessian
+from .model import Model
+from .solution import Status
+
+
+def lagrangian(model: Model, q, lam, u, params, loads):
+    """eta = U - sum f_i^T c_i + lambda^T phi (Eq. 13)."""
+    return model.energy(q, u, params, loads) + jnp.dot(lam, model.constraints(q, u, params))
+
+
+def split_unknowns(model: Model, z, theta, inverse: bool):
+    """(q, lam, u) from the unknowns z and the parameters theta = (u or x, params, loads)."""
+    n, m = model.n_q, model.n_constraints
+    u = z[n + m :] if inverse else theta[0]
+    return z[:n], z[n : n + m], u
+
+
+@partial(jax.jit, static_argnums=(0, 1))  # traced once per program, not at each of its call sites
+def kkt_residual(model: Model, inverse: bool, z, theta):
+    """F(z) = [d eta/dq ; phi] (Eq. 14), plus ``output - x`` (Eq. 16) for the inverse problem."""
+    q, lam, u = split_unknowns(model, z, theta, inverse)
+    _, params, loads = theta
+    grad_q = jax.grad(lagrangian, argnums=1)(model, q, lam, u, params, loads)
+    parts = [grad_q, model.constraints(q, u, params)]
+    if inverse:
+        parts.append(model.output(q, u, params) - theta[0])
+    return jnp.concatenate(parts)
+
+
+def reduced_hessian_min_eig(H, A):
+    """Smallest eigenvalue of Z^T H Z, Z an orthonormal basis of null(A); H = d2 eta/dq2, A = d phi/dq.
+
+    Positive means a strict local minimum of U on the constraint manifold: the general form of
+    the paper's Sec. 4.8 test (Eqs. 45-47). Both blocks are read off the KKT matrix.
+    """
+    return eigvalsh(reduced_hessian(H, A))[0]
+
+
+def actuator_force(model: Model, q, lam, u, params, loads):
+    """d eta/du at the equilibrium (envelope theorem): the force each actuator pushes with."""
+    return jax.grad(lagrangian, argnums=3)(model, q, lam, u, params, loads)
+
+
+def multipliers(model: Model, q, u, params, loads):
+    """Least-squares lambda for given q: argmin |dU/dq + (d phi/dq)^T lambda|."""
+    g = jax.grad(model.energy)(q, u, params, loads)
+    A = jax.jacfwd(model.constraints)(q, u, params)
+    return lu_solve(A @ A.T, -(A @ g)[:, None])[:, 0]
+
+
+def point_status(model: Model, inverse: bool, criterion: str, z, theta, J):
+    """Status of a converged point: stability (exact criterion: the reduced Hessian is positive
+    definite) and the model's admissibility rule (for the 3-PUPS: cable tension lambda > 0, actuator
+    compression d eta/du > 0). J is the KKT matrix at z."""
+    n, m = model.n_q, model.n_constraints
+    q, lam, u = split_unknowns(model, z, theta, inverse)
+    _, params, loads = theta
+    status = model.admissible(lam, actuator_force(model, q, lam, u, params, loads))
+    if criterion == "exact":
+        stable = positive_definite(reduced_hessian(J[:n, :n], J[n : n + m, :n]))
+        status = jnp.where(stable, status, Status.UNSTABLE)
+    return status
+
+
+def lerp(a, b, t):
+    """The point at t of the straight path from a to b (pytrees): theta(t) of load continuation."""
+    return jax.tree.map(lambda x, y: x + t * (y - x), a, b)
+
+
+def kkt_matrix(model: Model, inverse: bool, z, theta):
+    """F(z; theta) and the KKT matrix J = dF/dz, from one forward Jacobian in q (and u for the inverse
+    problem) at fixed parameters: since eta is linear in lambda and phi and the output do not depend
+    on it, the lambda columns are [A^T; 0] with A = d phi/dq, read off the q columns."""
+    n, m = model.n_q, model.n_constraints
+    lam = z[n : n + m]
+
+    def f(w):
+        F = kkt_residual(model, inverse, jnp.concatenate([w[:n], lam, w[n:]]), theta)
+        return F, F
+
+    Jw, F = jax.jacfwd(f, has_aux=True)(jnp.concatenate([z[:n], z[n + m :]]))
+    lam_cols = jnp.zeros((len(z), m)).at[:n].set(Jw[n : n + m, :n].T)
+    return F, jnp.concatenate([Jw[:, :n], lam_cols, Jw[:, n:]], axis=1)
+
+
+def linearise(model: Model, inverse: bool, z, theta0, theta1, t, with_t: bool = True):
+    """F, dF/dz (the KKT matrix J, :func:`kkt_matrix`) and dF/dt at load factor t.
+
+    dF/dt is a separate directional derivative (through parameters and loads, which the q tangents
+    of J then need not carry). ``with_t=False`` skips it (None is returned in its place).
+    """
+    fun = partial(kkt_residual, model, inverse)
+    F, J = kkt_matrix(model, inverse, z, lerp(theta0, theta1, t))
+    if not with_t:
+        return F, J, None
+    return F, J, jax.jvp(lambda t: fun(z, lerp(theta0, theta1, t)), (t,), (jnp.ones_like(t),))[1]

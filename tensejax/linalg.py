@@ -1,0 +1,148 @@
+"""Small dense linear algebra for the solver, batchable: LU solves, a null-space basis, symmetric
+eigenvalues and a definiteness test.
+
+Written with masks, static or loop-index slices and elementwise jnp ops over a static size, so that
+vmap turns them into structure-of-arrays code along the batch axis: no LAPACK custom call (getrf,
+geqrf, syevd) enters a batched solve, where batched custom calls hop threads and were seen to hang
+the XLA CPU runtime (large vmapped chunks; any solve on two CPU devices).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+
+def lu_solve(M, B):
+    """Solve M X = B (M n x n, B n x r) by Gaussian elimination with partial pivoting: one rolled loop
+    step per column, row swaps by masks (no gather), so the program stays small to compile."""
+    n = M.shape[0]
+    if n == 0:  # no unknowns (a model without constraints asks for its multipliers)
+        return jnp.zeros_like(B)
+    W = jnp.concatenate([M, B], axis=1)
+    rows = jnp.arange(n)
+    at = jax.lax.dynamic_index_in_dim
+
+    def eliminate(k, W):
+        col = at(W, k, axis=1, keepdims=False)
+        is_p = rows == jnp.argmax(jnp.where(rows >= k, jnp.abs(col), -1.0))
+        is_k = rows == k
+        row_p = jnp.sum(jnp.where(is_p[:, None], W, 0.0), axis=0)
+        W = jnp.where(is_k[:, None], row_p, jnp.where(is_p[:, None], at(W, k, axis=0, keepdims=False), W))
+        col = jnp.where(is_k, jnp.sum(jnp.where(is_p, col, 0.0)), jnp.where(is_p, at(col, k, 0, keepdims=False), col))
+        return W - jnp.where(rows > k, col / row_p[k], 0.0)[:, None] * row_p[None, :]
+
+    W = jax.lax.fori_loop(0, n - 1, eliminate, W)
+
+    def substitute(j, X):
+        i = n - 1 - j
+        row = at(W, i, axis=0, keepdims=False)
+        return jax.lax.dynamic_update_index_in_dim(X, (row[n:] - row[:n] @ X) / at(row, i, 0, keepdims=False), i, 0)
+
+    return jax.lax.fori_loop(0, n, substitute, jnp.zeros_like(B))
+
+
+def linear_solve(M, B):
+    """Solve M X = B (B (n,) or (n, r)) by :func:`lu_solve`, differentiable in M and B in forward and
+    reverse mode: ``jax.lax.custom_linear_solve`` makes every derivative another solve with M or M^T
+    (dX = M^{-1} (dB - dM X)), never the elimination loop differentiated or transposed."""
+
+    def lu(A, b):
+        return lu_solve(A, b[:, None])[:, 0] if b.ndim == 1 else lu_solve(A, b)
+
+    return jax.lax.custom_linear_solve(
+        lambda X: M @ X, B, solve=lambda _, b: lu(M, b), transpose_solve=lambda _, b: lu(M.T, b)
+    )
+
+
+def tangent_basis(A):
+    """Orthonormal basis Z (n, n - m) of null(A), A (m, n) of full row rank: Householder reflections
+    P_k turn A^T into [R; 0], and Z is the trailing n - m columns of P_1 ... P_m."""
+    m, n = A.shape
+    V, Q = A.T, jnp.eye(n)
+    for k in range(m):
+        x = V[k:, k]
+        alpha = -jnp.where(x[0] >= 0, 1.0, -1.0) * jnp.linalg.norm(x)
+        v = jnp.zeros(n).at[k:].set(x.at[0].add(-alpha))
+        v = v / jnp.linalg.norm(v)
+        V = V - 2.0 * jnp.outer(v, v @ V)
+        Q = Q - 2.0 * jnp.outer(Q @ v, v)
+    return Q[:, m:]
+
+
+def reduced_hessian(H, A):
+    """Z^T H Z with Z = :func:`tangent_basis` of A (A m x n, full row rank), the reduced Hessian of the
+    stability test (general form of Sec. 4.8, Eqs. 45-47)."""
+    Z = tangent_basis(A)
+    return Z.T @ H @ Z
+
+
+def _sqrt0(x):
+    """sqrt(x) for x >= 0 with a finite derivative at 0 (where it is taken as 0)."""
+    return jnp.where(x > 0, jnp.sqrt(jnp.where(x > 0, x, 1.0)), 0.0)
+
+
+def jacobi_eigh(S, vectors: bool = False, sweeps: int = 8):
+    """Eigenvalues (ascending) of the symmetric S by cyclic Jacobi rotations (Numerical Recipes'
+    update formulas), ``sweeps`` rolled sweeps over every pair; convergence is quadratic (a 6 x 6
+    reaches rounding level in 5 or 6). With ``vectors``, also the orthonormal eigenvectors (columns,
+    in the same order). Every entry is held as a separate scalar, so that under vmap each rotation is
+    elementwise arithmetic on batch vectors; and no LAPACK custom call enters a batched program (a
+    syevd after the continuation loop wedged two-device CPU runs)."""
+    n = S.shape[0]
+    pairs = [(i, j) for i in range(n) for j in range(i, n)]
+    cells = [(i, j) for i in range(n) for j in range(n)] if vectors else []
+
+    def sweep(_, carry):
+        a = dict(zip(pairs, carry[0], strict=True))
+        v = dict(zip(cells, carry[1], strict=True))
+        get = lambda i, j: a[(min(i, j), max(i, j))]  # noqa: E731
+        for p in range(n):
+            for q in range(p + 1, n):
+                d, apq = a[(q, q)] - a[(p, p)], a[(p, q)]
+                # t = tan of the angle that zeroes a_pq, the smaller root (|angle| <= pi/4)
+                den = jnp.abs(d) + _sqrt0(d * d + 4.0 * apq * apq)
+                t = jnp.where(den > 0, 2.0 * apq * jnp.where(d >= 0, 1.0, -1.0) / jnp.where(den > 0, den, 1.0), 0.0)
+                c = 1.0 / jnp.sqrt(1.0 + t * t)
+                s = t * c
+                for k in range(n):
+                    if k not in (p, q):
+                        akp, akq = get(k, p), get(k, q)
+                        a[(min(k, p), max(k, p))] = c * akp - s * akq
+                        a[(min(k, q), max(k, q))] = s * akp + c * akq
+                    if vectors:
+                        vkp, vkq = v[(k, p)], v[(k, q)]
+                        v[(k, p)], v[(k, q)] = c * vkp - s * vkq, s * vkp + c * vkq
+                a[(p, p)], a[(q, q)], a[(p, q)] = a[(p, p)] - t * apq, a[(q, q)] + t * apq, jnp.zeros_like(apq)
+        return jnp.stack([a[ij] for ij in pairs]), jnp.stack([v[ij] for ij in cells]) if vectors else carry[1]
+
+    start = (jnp.stack([S[ij] for ij in pairs]), jnp.eye(n).reshape(-1) if vectors else jnp.zeros(0))
+    flat, vflat = jax.lax.fori_loop(0, sweeps, sweep, start)
+    w = jnp.stack([flat[pairs.index((i, i))] for i in range(n)])
+    order = jnp.argsort(w)
+    return (w[order], vflat.reshape(n, n)[:, order]) if vectors else w[order]
+
+
+@jax.custom_jvp
+def eigvalsh(S):
+    """Eigenvalues (ascending) of the symmetric S (:func:`jacobi_eigh`), differentiated by first-order
+    perturbation theory, d lambda_i = v_i^T dS v_i (differentiating through the rotations instead
+    made reverse mode some 600 times slower)."""
+    return jacobi_eigh(S)
+
+
+@eigvalsh.defjvp
+def _eigvalsh_jvp(primals, tangents):
+    w, V = jacobi_eigh(primals[0], vectors=True)
+    return w, jnp.einsum("ji,jk,ki->i", V, tangents[0], V)
+
+
+def positive_definite(S):
+    """Whether the symmetric S is positive definite: every pivot of its symmetric elimination (an
+    unpivoted LDL^T) is positive (Sylvester's criterion). Only the sign is computed, no eigenvalue."""
+    ok = jnp.asarray(True)
+    for k in range(S.shape[0]):
+        d = S[k, k]
+        ok = ok & (d > 0)
+        S = S.at[k + 1 :, k + 1 :].add(-jnp.outer(S[k + 1 :, k], S[k, k + 1 :]) / d)
+    return ok
