@@ -367,75 +367,6 @@ def map_progress_total(n: int, n_directions: int, params: Params = Params(), f_m
     return progress_total(n * n * (n_directions + 1), params, f_max, resolution)
 
 
-# --- the limit as a differentiable function of the parameters -------------------------------------
-
-#: limiting conditions whose crossing is a smooth scalar equation (a jump is a discontinuity)
-SMOOTH_LIMITS = (Status.CABLE_SLACK, Status.ACTUATOR_IN_TENSION, Status.UNSTABLE, Status.FOLD)
-
-
-def _limit_condition(reason: int, z, rho, params, loads, index):
-    """The scalar that crosses zero at the limit: the slackening cable's multiplier, the actuator force
-    going into tension, the smallest reduced-Hessian eigenvalue (loss of stability) or, at a fold, the
-    determinant of the reduced Hessian (the KKT matrix turns singular there)."""
-    from .kkt import actuator_force, lagrangian
-    from .linalg import eigvalsh, reduced_hessian
-    from .mechanisms.pups3 import MODEL
-
-    q, lam = z[:9], z[9:]
-    if reason == Status.CABLE_SLACK:
-        return lam[index]
-    if reason == Status.ACTUATOR_IN_TENSION:
-        return actuator_force(MODEL, q, lam, rho, params, loads)[index]
-    H = jax.hessian(lagrangian, argnums=1)(MODEL, q, lam, rho, params, loads)
-    w = eigvalsh(reduced_hessian(H, jax.jacfwd(MODEL.constraints)(q, rho, params)))
-    return w[0] if reason == Status.UNSTABLE else jnp.prod(w)
-
-
-def limit_load(
-    rho, params: Params, d, *, reason: int, guess: float, criterion: str = "exact", steps: int = 12
-) -> jax.Array:
-    """The limit ||f_T||/K in the unit direction ``d`` at actuator lengths ``rho``, as the root of the
-    extended system [F(z; f K d) = 0 (Eq. 14); g(z; f) = 0] in (z, f), g the condition of ``reason``
-    (one of ``SMOOTH_LIMITS``: what :func:`allowable_forces` reported there). Newton (``steps``
-    iterations) from the equilibrium at ``guess`` (the bracketed magnitude, reached by load continuation
-    under ``criterion``), wrapped in
-    ``jax.lax.custom_root``: differentiable in rho, every Params leaf and d, forward and reverse, by the
-    implicit function theorem. Where the limit is a jump the magnitude is not a smooth function of the
-    parameters, and this function refuses it (ValueError)."""
-    from .continuation import Options
-    from .equilibrium import solve_direct
-    from .kkt import kkt_residual
-    from .linalg import linear_solve
-    from .mechanisms.pups3 import MODEL, Loads
-
-    if int(reason) not in [int(r) for r in SMOOTH_LIMITS]:
-        raise ValueError(f"the limit {Status(int(reason)).name.lower()} is not a smooth root: not differentiable")
-    reason = int(reason)
-    rho, d = jnp.asarray(rho, dtype=float), jnp.asarray(d, dtype=float)
-    params = Params(*(jnp.asarray(v, dtype=float) for v in params))
-    stop = jax.lax.stop_gradient
-    loads = lambda f, p, d: Loads(jnp.zeros((3, 3)), f * p.K * d)  # noqa: E731
-    opts = Options(criterion=criterion, max_correction=MAX_CORRECTION)
-    e = solve_direct(MODEL, stop(rho), stop(params), loads(guess, stop(params), stop(d)), opts)
-    z0 = jnp.concatenate([e.q, e.lam])
-    index = jnp.argmin(e.lam if reason == Status.CABLE_SLACK else e.actuator_force)
-
-    def residual(w, rho, params, d):
-        z, f = w[:12], w[12]
-        F = kkt_residual(MODEL, False, z, (rho, params, loads(f, params, d)))
-        return jnp.append(F, _limit_condition(reason, z, rho, params, loads(f, params, d), index))
-
-    def newton(fun, w):
-        step = lambda _, w: w - linear_solve(jax.jacfwd(fun)(w), fun(w))  # noqa: E731
-        return jax.lax.fori_loop(0, steps, step, w)
-
-    def tangent_solve(g, y):
-        return linear_solve(jax.jacfwd(g)(y), y)
-
-    w = jax.lax.custom_root(lambda w: residual(w, rho, params, d), jnp.append(z0, guess), newton, tangent_solve)
-    return w[12]
-
-
 def progress_total(n_directions: int, params: Params = Params(), f_max: float = 10.0, resolution: float = 1e-4):
     """How many direction-solves :func:`allowable_forces` reports through ``progress``."""
     return n_directions * _rounds(f_max, resolution, _gravity(params))
@@ -446,7 +377,6 @@ __all__ = [
     "MAX_CORRECTION",
     "POSE_CHUNK",
     "REASONS",
-    "SMOOTH_LIMITS",
     "AllowableForces",
     "ForceMap",
     "PoseSlice",
@@ -454,7 +384,6 @@ __all__ = [
     "bracket",
     "force_map",
     "in_workspace",
-    "limit_load",
     "map_progress_total",
     "pose_slice",
     "validate_search",

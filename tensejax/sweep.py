@@ -34,11 +34,22 @@ import jax
 import numpy as np
 
 from .batch import jit
+from .store import (
+    barrier,
+    chunk_count,
+    chunk_path,
+    consolidate,
+    coordinate,
+    named_leaves,
+    read_chunk,
+    read_manifest,
+    recorded_chunks,
+    to_json,
+    write_atomic,
+)
 
 FORMAT = "tensejax-sweep/1"
 DEFAULT_CHUNK = 4096  # points per chunk file (about 1.5 MB of 3-PUPS results)
-_BARRIER_MS = 7 * 24 * 3600 * 1000  # processes wait for each other at most a week (a dead one fails it sooner)
-_calls = 0  # sweeps started by this process: names the coordination keys of each (SPMD: same order everywhere)
 
 
 class Grid(NamedTuple):
@@ -159,175 +170,6 @@ def initialize(coordinator_address: str | None = None, num_processes: int | None
     return jax.process_index(), jax.process_count()
 
 
-# --- the folder --------------------------------------------------------------------------------------
-
-
-def chunk_count(size: int, chunk: int) -> int:
-    return -(-size // chunk)
-
-
-def _chunk_path(out: Path, k: int) -> Path:
-    return out / f"chunk-{k:06d}.npz"
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _write_atomic(path: Path, data: bytes, exclusive: bool = False) -> bool:
-    """Write ``data`` to a temporary name beside ``path``, fsync, then rename it to ``path`` (replacing it,
-    or with ``exclusive`` only if ``path`` does not exist: returns False then). A reader sees the old file
-    or the whole new one, never a part."""
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    try:
-        if exclusive:
-            try:
-                os.link(tmp, path)
-            except FileExistsError:
-                return False
-        else:
-            os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    _fsync_dir(path.parent)
-    return True
-
-
-def _json(obj) -> str:
-    return json.dumps(obj, indent=1, sort_keys=True, allow_nan=False)
-
-
-def _read_manifest(out: Path) -> dict | None:
-    try:
-        return json.loads((out / "manifest.json").read_text())
-    except FileNotFoundError:
-        return None
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ValueError(f"{out}/manifest.json is not a tensejax sweep manifest ({err})") from None
-
-
-def _identity(manifest: dict) -> dict:
-    return {k: manifest.get(k) for k in ("format", "grid", "config", "chunk", "chunks")}
-
-
-def _recorded(out: Path, manifest: dict) -> dict[int, set[str]]:
-    """Chunk -> the checksums recorded for it: the manifest's, then every process's journal (a line cut
-    short by a kill is skipped: that chunk is simply not recorded)."""
-    rec: dict[int, set[str]] = {int(k): {v} for k, v in manifest.get("complete", {}).items()}
-    for journal in sorted(out.glob("journal-*.jsonl")):
-        for line in journal.read_text().splitlines():
-            try:
-                entry = json.loads(line)
-                rec.setdefault(int(entry["chunk"]), set()).add(str(entry["sha256"]))
-            except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-                continue
-    return rec
-
-
-def _read_chunk(out: Path, k: int, checksums: set[str] | None) -> dict[str, np.ndarray] | None:
-    """Chunk k's arrays, or None if its file is missing or its SHA-256 is not one recorded for it."""
-    try:
-        data = _chunk_path(out, k).read_bytes()
-    except FileNotFoundError:
-        return None
-    if checksums is not None and hashlib.sha256(data).hexdigest() not in checksums:
-        return None
-    with np.load(io.BytesIO(data)) as z:
-        return {name: z[name] for name in z.files}
-
-
-def _named_leaves(tree) -> dict[str, np.ndarray]:
-    """Every leaf of a result pytree by its path (``x``, ``nodes.A``, ``status``), as a NumPy array."""
-
-    def name(key) -> str:
-        return str(getattr(key, "name", getattr(key, "key", getattr(key, "idx", key))))
-
-    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
-    return {".".join(name(k) for k in path): np.asarray(leaf) for path, leaf in leaves}
-
-
-def _open(out: Path, manifest: dict, resume: bool) -> str | None:
-    """Create the folder and its manifest, or check the one there: the error message, or None if the
-    sweep may run."""
-    out.mkdir(parents=True, exist_ok=True)
-    if _write_atomic(out / "manifest.json", _json(manifest).encode(), exclusive=True):
-        for journal in out.glob("journal-*.jsonl"):  # left by a sweep whose manifest was removed: not ours
-            journal.unlink()
-        return None
-    there = _read_manifest(out)
-    if there is None:  # removed meanwhile
-        return f"{out}: manifest.json disappeared while the sweep started; run it again"
-    if _identity(there) != _identity(manifest):
-        differ = [k for k in ("grid", "config", "chunk", "format") if there.get(k) != manifest.get(k)]
-        return (
-            f"{out} holds a different sweep ({', '.join(differ)} differ); "
-            "choose another --out folder or remove that one"
-        )
-    if not resume:
-        done = len(_recorded(out, there))
-        return (
-            f"{out} already holds this sweep ({done} of {manifest['chunks']} chunks complete); "
-            "pass --resume (resume=True) to continue it, or choose another folder"
-        )
-    return None
-
-
-def _coordinate(out: Path, manifest: dict, resume: bool) -> None:
-    """Process 0 opens the folder and tells the others (through the jax.distributed coordination
-    service, no collective); every process raises the same ValueError if the sweep may not run."""
-    global _calls
-    _calls += 1
-    if jax.process_count() == 1:
-        error = _open(out, manifest, resume)
-    else:
-        from jax._src.distributed import global_state
-
-        key = f"tensejax/sweep/{_calls}/open"
-        if jax.process_index() == 0:
-            error = _open(out, manifest, resume)
-            global_state.client.key_value_set(key, error or "")
-        else:
-            error = global_state.client.blocking_key_value_get(key, _BARRIER_MS) or None
-            if error is None and _read_manifest(out) is None:
-                error = f"{out} is not visible from process {jax.process_index()}: --out must be a shared folder"
-    if error:
-        raise ValueError(error)
-
-
-def _barrier(name: str) -> None:
-    if jax.process_count() > 1:
-        from jax._src.distributed import global_state
-
-        global_state.client.wait_at_barrier(f"tensejax/sweep/{_calls}/{name}", _BARRIER_MS)
-
-
-def _consolidate(out: Path, manifest: dict) -> int:
-    """Merge the journals into the manifest (one checksum per chunk: the file's, where several were
-    recorded) and remove them; returns the number of complete chunks. Run when no process writes."""
-    rec = _recorded(out, _read_manifest(out) or manifest)
-    complete = {}
-    for k, sums in sorted(rec.items()):
-        if len(sums) > 1:
-            try:
-                sums = {hashlib.sha256(_chunk_path(out, k).read_bytes()).hexdigest()} & sums
-            except FileNotFoundError:
-                sums = set()
-        if sums:
-            complete[str(k)] = sums.pop()
-    _write_atomic(out / "manifest.json", _json({**manifest, "complete": complete}).encode())
-    for journal in out.glob("journal-*.jsonl"):
-        journal.unlink()
-    return len(complete)
-
-
 # --- the sweep and the loader ------------------------------------------------------------------------
 
 
@@ -357,27 +199,27 @@ def sweep(
     n = chunk_count(grid.size, chunk)
     out = Path(out)
     manifest = {"format": FORMAT, "grid": grid.to_json(), "config": solver.config, "chunk": chunk, "chunks": n}
-    manifest = json.loads(_json(manifest))  # as it reads back from disk (tuples to lists)
-    _coordinate(out, manifest, resume)
+    manifest = json.loads(to_json(manifest))  # as it reads back from disk (tuples to lists)
+    coordinate(out, manifest, resume)
     rank, size = jax.process_index(), jax.process_count()
-    recorded = _recorded(out, _read_manifest(out) or manifest) if resume else {}
+    recorded = recorded_chunks(out, read_manifest(out) or manifest) if resume else {}
     counts: dict[int, int] = {}
     written = skipped = redone = 0
     with open(out / f"journal-{rank}.jsonl", "a") as journal:
         for k in range(rank, n, size):
-            path, tmp = _chunk_path(out, k), _chunk_path(out, k).with_suffix(".npz.tmp")
-            arrays = _read_chunk(out, k, recorded.get(k, set())) if resume else None
+            path, tmp = chunk_path(out, k), chunk_path(out, k).with_suffix(".npz.tmp")
+            arrays = read_chunk(out, k, recorded.get(k, set())) if resume else None
             if arrays is None:
                 redone += int(resume and (path.exists() or tmp.exists()))
                 tmp.unlink(missing_ok=True)
                 a, b = k * chunk, min((k + 1) * chunk, grid.size)
                 points = grid.points(a, b)
                 points = np.concatenate([points, np.repeat(points[-1:], chunk - (b - a), axis=0)])  # one shape
-                arrays = {name: v[: b - a] for name, v in _named_leaves(solver.solve(points)).items()}
+                arrays = {name: v[: b - a] for name, v in named_leaves(solver.solve(points)).items()}
                 buffer = io.BytesIO()
                 np.savez(buffer, **arrays)
                 data = buffer.getvalue()
-                _write_atomic(path, data)
+                write_atomic(path, data)
                 journal.write(json.dumps({"chunk": k, "sha256": hashlib.sha256(data).hexdigest()}) + "\n")
                 journal.flush()
                 os.fsync(journal.fileno())
@@ -389,8 +231,8 @@ def sweep(
                     counts[int(code)] = counts.get(int(code), 0) + int(c)
             if progress is not None:
                 progress(1)
-    _barrier("done")
-    complete = _consolidate(out, manifest) if rank == 0 else None
+    barrier("done")
+    complete = consolidate(out, manifest) if rank == 0 else None
     from .solution import Status
 
     return {
@@ -416,26 +258,26 @@ def load(out, *, mmap: bool = False, verify: bool = True) -> dict[str, np.ndarra
     chunk by chunk, into ``out/arrays/<field>.npy`` and returned memory-mapped (read-only): memory stays
     bounded whatever the grid size."""
     out = Path(out)
-    manifest = _read_manifest(out)
+    manifest = read_manifest(out)
     if manifest is None or manifest.get("format") != FORMAT:
         raise ValueError(f"{out} holds no tensejax sweep (no manifest.json of format {FORMAT})")
     shape, n, chunk = tuple(manifest["grid"]["shape"]), manifest["chunks"], manifest["chunk"]
     size = math.prod(shape)
-    rec = _recorded(out, manifest)
+    rec = recorded_chunks(out, manifest)
     missing = [k for k in range(n) if k not in rec]
     if missing:
         raise ValueError(
             f"{out}: the sweep is incomplete ({len(missing)} of {n} chunks missing, first {missing[0]}); "
             "run it again with --resume"
         )
-    stamp = hashlib.sha256(_json({str(k): sorted(v) for k, v in sorted(rec.items())}).encode()).hexdigest()
+    stamp = hashlib.sha256(to_json({str(k): sorted(v) for k, v in sorted(rec.items())}).encode()).hexdigest()
     target = out / "arrays"
     if mmap and _read_stamp(target) == stamp:
         return {p.stem: np.load(p, mmap_mode="r") for p in sorted(target.glob("*.npy"))}
     build = out / f"arrays.tmp-{os.getpid()}" if mmap else None
     result: dict[str, np.ndarray] = {}
     for k in range(n):
-        arrays = _read_chunk(out, k, rec[k] if verify else None)
+        arrays = read_chunk(out, k, rec[k] if verify else None)
         if arrays is None:
             raise ValueError(
                 f"{out}: chunk {k} is missing or corrupted (checksum mismatch); run the sweep again with --resume"

@@ -14,7 +14,8 @@ import pytest
 
 from tensejax import Params, inverse, jit
 from tensejax.cli import run
-from tensejax.loads import DOWN, SMOOTH_LIMITS, allowable_forces, force_map, limit_load
+from tensejax.limit import SMOOTH_LIMITS, limit_load
+from tensejax.loads import DOWN, allowable_forces, force_map
 from tensejax.mechanisms import pups3_closed as closed
 
 Z = 2.0
