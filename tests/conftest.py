@@ -2,7 +2,9 @@
 session, in a new empty folder (so a run is as cold as on a fresh machine), shared by this process and
 every process it starts (notebook kernels, the command line, worker interpreters): a solver program
 compiled once is loaded back wherever it is needed again, also after :func:`_release_compiled_programs`.
-The tests of the cache itself point it at their own folders.
+The tests of the cache itself point it at their own folders. Under pytest-xdist (``.ci/run`` runs two
+workers) each worker has a cache of its own: two processes writing and reading one folder at the same
+time could read an entry half written.
 """
 
 import collections
@@ -21,12 +23,16 @@ import jax  # noqa: E402
 import tensejax  # noqa: E402, F401
 from tensejax.batch import CPU_COMPILER_OPTIONS  # noqa: E402
 
-# tensejax compiles its own top-level programs with CPU_COMPILER_OPTIONS; a program that a test's
-# transformation nests (eager jax.jacfwd of tensejax.solve, as in notebook 01) compiles with XLA's
-# defaults, which take ~1.5x as long for the same code. The tests pass the options as process-wide flags
-# too, before the CPU backend starts, to this process and every process it starts (notebook kernels, the
-# command line, worker interpreters: tests that set XLA_FLAGS for a subprocess append to XLA_CPU_FLAGS).
-XLA_CPU_FLAGS = " ".join(f"--{k}={str(v).lower()}" for k, v in CPU_COMPILER_OPTIONS.items())
+# Compilation is most of the suite's time, so the tests compile for compile time: XLA's backend (LLVM)
+# optimisation level 0 (the solver compiles in about half the time and runs about 2.8x slower; the same
+# IEEE arithmetic, results equal to rounding), and tensejax's CPU_COMPILER_OPTIONS also for the programs
+# that a test's transformation nests (eager jax.jacfwd of tensejax.solve, as in notebook 01), which
+# tensejax itself compiles with XLA's defaults. Passed as process-wide flags, before the CPU backend
+# starts, to this process and every process it starts (notebook kernels, the command line, worker
+# interpreters; tests that set XLA_FLAGS for a subprocess append to these).
+XLA_CPU_FLAGS = " ".join(
+    [f"--{k}={str(v).lower()}" for k, v in CPU_COMPILER_OPTIONS.items()] + ["--xla_backend_optimization_level=0"]
+)
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {XLA_CPU_FLAGS}".strip()
 from tensejax.cache import enable_persistent_cache  # noqa: E402
 
@@ -56,6 +62,13 @@ jax.monitoring.register_event_duration_secs_listener(_on_event)
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item):
     _current[0] = item.nodeid
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    """Under pytest-xdist, each worker's compile seconds reach the controller's report."""
+    for test, seconds in getattr(node, "workeroutput", {}).get("compile_seconds", {}).items():
+        _spent[test].update(seconds)
 
 
 def pytest_terminal_summary(terminalreporter):
@@ -94,5 +107,8 @@ def _release_compiled_programs():
 
 def pytest_sessionfinish(session, exitstatus):
     import shutil
+
+    if hasattr(session.config, "workeroutput"):  # a pytest-xdist worker: hand its figures to the controller
+        session.config.workeroutput["compile_seconds"] = {test: dict(c) for test, c in _spent.items()}
 
     shutil.rmtree(CACHE, ignore_errors=True)

@@ -16,6 +16,8 @@ import tensejax as tj
 from tensejax import closed
 from tensejax.mechanisms import pups3
 
+import helpers
+
 N = 1024
 K, L = 1.0, 0.5**0.5
 MG = 0.02 * K  # the loaded case of the issue: m g = 0.02 K
@@ -224,15 +226,16 @@ def effector(th):
 
 def central_differences(theta, solver, out):
     """d out / d theta by central differences, all 2 * len(theta) solves in one padded batch."""
-    n = len(theta)
-    pts = np.tile(theta, (2 * n, 1)) + np.kron(np.eye(n), [[EPS], [-EPS]])
-    rho, params, forces, tripod = unpack(pad(pts))
-    e = solver(rho, params, forces=forces, tripod=tripod)
-    assert np.all(np.asarray(e.status)[: 2 * n] == CONVERGED)
-    # the premise of EPS = 1e-6: solutions accurate far below EPS * rtol
-    assert np.max(np.asarray(e.residual)[: 2 * n]) < 1e-13
-    y = np.asarray(out(e))[: 2 * n]
-    return ((y[0::2] - y[1::2]) / (2 * EPS)).T
+
+    def values(pts):
+        rho, params, forces, tripod = unpack(pad(pts))
+        e = solver(rho, params, forces=forces, tripod=tripod)
+        assert np.all(np.asarray(e.status)[: len(pts)] == CONVERGED)
+        # the premise of EPS = 1e-6: solutions accurate far below EPS * rtol
+        assert np.max(np.asarray(e.residual)[: len(pts)]) < 1e-13
+        return np.asarray(out(e))[: len(pts)]
+
+    return helpers.central_differences(values, theta, EPS)
 
 
 @pytest.fixture(scope="module")

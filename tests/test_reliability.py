@@ -296,33 +296,30 @@ SHARDED = textwrap.dedent(
         dx = jax.jacfwd(lambda K: batched(K)[0])(K)
         return x, C, g, dx
 
-    out = {}
-    for k in (2, 4):
-        x, C, g, dx = (np.asarray(a) for a in tj.jit(checks, static_argnums=1)(1.0, tuple(jax.devices()[:k])))
-        ok = np.isfinite(x).all(axis=1)
-        asym = float(np.nanmax(np.abs(C - C.swapaxes(1, 2))))
-        out[k] = {"grad": float(g), "sum_dx": float(np.sum(dx[ok, 2])), "ok": int(ok.sum()), "C_asym": asym,
-                  "failed_dx_zero": bool(np.all(dx[~ok] == 0)), "x": x.tolist(), "dx": dx.tolist(),
-                  "C_diag": np.diagonal(C, axis1=1, axis2=2).tolist()}
+    x, C, g, dx = (np.asarray(a) for a in tj.jit(checks, static_argnums=1)(1.0, tuple(jax.devices())))
+    ok = np.isfinite(x).all(axis=1)
+    asym = float(np.nanmax(np.abs(C - C.swapaxes(1, 2))))
+    out = {"grad": float(g), "sum_dx": float(np.sum(dx[ok, 2])), "ok": int(ok.sum()), "C_asym": asym,
+           "failed_dx_zero": bool(np.all(dx[~ok] == 0)), "x": x.tolist(), "rho": rho.tolist()}
     print(json.dumps({"devices": jax.device_count(), "out": out}))
     """
 )
 
 
-def test_jacfwd_grad_and_compliance_sharded_over_2_and_4_devices():
-    """1024 points (two failed) over 2 and 4 forced CPU devices in one fresh interpreter: jax.jacfwd and
-    jax.grad through the sharded batched solve, and the compliance; the timeout turns a hang into a failure."""
-    env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4")
-    # two compilations of the differentiated solver (~750 s on the 2 shared cores at load 11, far less idle)
+def test_jacfwd_grad_and_compliance_sharded_over_2_devices():
+    """1024 points (two failed) over 2 forced CPU devices in a fresh interpreter: jax.jacfwd and jax.grad
+    through the sharded batched solve, and the compliance; the timeout turns a hang into a failure. The
+    equilibria equal those of ``tensejax.solve`` on this process's one device (the same per-point program
+    whatever the split; test_batch checks every field over 2 and 4 devices)."""
+    env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2")
+    # one compilation of the differentiated solver (~375 s on the 2 shared cores at load 11, far less idle)
     done = subprocess.run([sys.executable, "-c", SHARDED], env=env, capture_output=True, text=True, timeout=1800)
     assert done.returncode == 0, done.stderr[-3000:]
     result = json.loads(done.stdout.strip().splitlines()[-1])
-    assert result["devices"] == 4
-    two, four = result["out"]["2"], result["out"]["4"]
-    for r in (two, four):
-        assert r["ok"] == 1022 and r["failed_dx_zero"] and np.isfinite(r["grad"])
-        np.testing.assert_allclose(r["sum_dx"], r["grad"], rtol=1e-10)  # forward and reverse mode agree
-        assert r["C_asym"] < 1e-12
-    for key in ("x", "dx", "C_diag"):  # the same per-point program whatever the split
-        np.testing.assert_allclose(np.asarray(two[key], float), np.asarray(four[key], float), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(two["grad"], four["grad"], rtol=1e-12)
+    assert result["devices"] == 2
+    r = result["out"]
+    assert r["ok"] == 1022 and r["failed_dx_zero"] and np.isfinite(r["grad"])
+    np.testing.assert_allclose(r["sum_dx"], r["grad"], rtol=1e-10)  # forward and reverse mode agree
+    assert r["C_asym"] < 1e-12
+    one_device = tj.solve(np.asarray(r["rho"]), tj.Params(m=0.002))
+    np.testing.assert_allclose(np.asarray(r["x"], float), np.asarray(one_device.x), rtol=0, atol=1e-12)

@@ -15,6 +15,8 @@ import pytest
 from tensejax import Params, Status, cli, closed, jit
 from tensejax import stiffness as st
 
+import helpers
+
 ROWS = 6
 L0 = 0.5**0.5
 MG = 0.02  # m g = 0.02 K: a gravity load the mechanism carries at rho = [2, 2, 2]
@@ -116,13 +118,14 @@ def test_gradients_of_stiffness_agree_with_finite_differences():
         return jnp.sum(weights * K * st.axis_stiffness(comp, K)[0])
 
     g_rho, g_K, g_L = jit(jax.grad(f, argnums=(0, 1, 2)))(jnp.asarray(rho0), 1.0, L0)
-    s = np.array([1, -1, 0, 0, 0, 0]) * h
-    t = np.array([0, 0, 1, -1, 0, 0]) * h
-    u = np.array([0, 0, 0, 0, 1, -1]) * h
-    rho, params, _ = batch(rho0 + s[:, None] * v, K=1.0 + t, L=L0 + u, m=MG / 9.81)
-    comp = st.compliance(rho, params)
-    vals = np.sum(weights * np.asarray(params.K)[:, None, None] * np.asarray(st.axis_stiffness(comp, params.K)), (1, 2))
-    fd = (vals[0::2] - vals[1::2]) / (2 * h)  # d/d(rho.v), d/dK, d/dL
+
+    def values(pts):  # (6, 3): distance along v from rho0, K, L
+        rho, params, _ = batch(rho0 + pts[:, :1] * v, K=pts[:, 1], L=pts[:, 2], m=MG / 9.81)
+        comp = st.compliance(rho, params)
+        K = np.asarray(params.K)[:, None, None]
+        return np.sum(weights * K * np.asarray(st.axis_stiffness(comp, params.K)), (1, 2))
+
+    fd = helpers.central_differences(values, [0.0, 1.0, L0], h)  # d/d(rho.v), d/dK, d/dL
     # truncation O(h^2) ~ 1e-10 and round-off ~ 1e-13 / h: relative agreement 1e-6
     assert np.allclose([float(g_rho @ v), float(g_K), float(g_L)], fd, rtol=1e-6, atol=1e-8)
 

@@ -19,6 +19,8 @@ from tensejax.cli import run
 from tensejax.mechanisms.nodal import StructureParams
 from tensejax.structure import Builder, from_dict
 
+import helpers
+
 EXAMPLES = pathlib.Path(tj.__file__).parent / "examples"
 CONVERGED = tj.Status.CONVERGED
 N = 1024
@@ -202,17 +204,17 @@ def test_gradients_of_every_numeric_field_match_central_differences():
         return jnp.concatenate([e.output[0], e.member_force[0]])
 
     jac = np.asarray(jax.jacfwd(response)(flat0))
-    h = 1e-5
-    steps = np.concatenate([np.eye(len(flat0)) * h, -np.eye(len(flat0)) * h])
-    vs = flat0 + steps
-    batch = [unpack(v) for v in vs]
-    u = jnp.stack([b[0] for b in batch])
-    p = jax.tree.map(lambda *a: jnp.stack(a), *[b[1] for b in batch])
-    f = jnp.stack([b[2] for b in batch])
-    e = tensegrity.solve(t, u, params=p, loads=f)
-    assert np.all(np.asarray(e.status) == CONVERGED)
-    r = np.concatenate([np.asarray(e.output), np.asarray(e.member_force)], axis=1)
-    fd = (r[: len(flat0)] - r[len(flat0) :]).T / (2 * h)
+
+    def values(vs):
+        batch = [unpack(v) for v in vs]
+        u = jnp.stack([b[0] for b in batch])
+        p = jax.tree.map(lambda *a: jnp.stack(a), *[b[1] for b in batch])
+        f = jnp.stack([b[2] for b in batch])
+        e = tensegrity.solve(t, u, params=p, loads=f)
+        assert np.all(np.asarray(e.status) == CONVERGED)
+        return np.concatenate([np.asarray(e.output), np.asarray(e.member_force)], axis=1)
+
+    fd = helpers.central_differences(values, flat0, 1e-5)
     np.testing.assert_allclose(jac, fd, atol=1e-7)
     assert np.all(np.abs(jac[:, [7, 9]]).sum(0) > 0) and np.all(jac[:, 8] == 0)  # y is held by the plane
 

@@ -20,6 +20,8 @@ from tensejax.mechanisms import pups3
 from tensejax.mechanisms.pups3 import MODEL, Loads
 from tensejax.vibrations import frequency_map, modes, pups3_mass_matrix
 
+import helpers
+
 RHO = np.array([2.1, 1.9, 2.3])  # no symmetry: six distinct frequencies
 LOADED = Params(m=0.002, g=9.81)  # gravity m g = 0.0196 K on each rod
 PAYLOAD = 0.005
@@ -43,8 +45,9 @@ def _fd_hessian(f, x, h):
     return H
 
 
-def _fd_jacobian(f, x, h):
-    return np.stack([(np.asarray(f(x + h * e)) - np.asarray(f(x - h * e))) / (2 * h) for e in np.eye(len(x))], -1)
+def jacobian(f, x, h=1e-6):
+    """Central differences of the single-point f, one point at a time."""
+    return helpers.central_differences(lambda pts: np.stack([np.asarray(f(p)) for p in pts]), x, h)
 
 
 def _rod_points(q, rho, p):
@@ -68,8 +71,8 @@ def test_against_scipy_on_matrices_assembled_by_finite_differences(loaded):
     loads = Loads(jnp.zeros((3, 3)), jnp.array([0.0, 0.0, -PAYLOAD * LOADED.g]))
     eta = lambda x: float(MODEL.energy(x, RHO, LOADED, loads) + lam @ MODEL.constraints(x, RHO, LOADED))  # noqa: E731
     H = _fd_hessian(eta, q, 1e-4)
-    Z = scipy.linalg.null_space(_fd_jacobian(lambda x: MODEL.constraints(x, RHO, LOADED), q, 1e-6))
-    Jr = _fd_jacobian(lambda x: _rod_points(x, RHO, LOADED), q, 1e-6)
+    Z = scipy.linalg.null_space(jacobian(lambda x: MODEL.constraints(x, RHO, LOADED), q))
+    Jr = jacobian(lambda x: _rod_points(x, RHO, LOADED), q)
     w = np.concatenate([np.full(12 * 3, LOADED.m / 2), np.full(3, PAYLOAD)])  # 12 Gauss points, the apex
     M = Jr.T @ (w[:, None] * Jr)
     w2, V = scipy.linalg.eigh(Z.T @ H @ Z, Z.T @ M @ Z)
