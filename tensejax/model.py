@@ -8,6 +8,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+
+class Description(NamedTuple):
+    """What :attr:`Model.describe` reads off an equilibrium: the nodes (any pytree of positions), the
+    tension of every cable and bar constraint (positive in tension) and every spring's length."""
+
+    nodes: Any
+    cable_tension: Any
+    spring_length: Any
 
 
 @dataclass(frozen=True, eq=False)
@@ -24,8 +34,8 @@ class Model:
     inverse_warm_start(x, params) -> (u0, ok): inputs that place the reference problem's output at x.
     reference(params, loads) -> (params0, loads0): the problem that ``warm_start`` solves exactly;
         load continuation goes linearly from it to the requested one.
-    describe(q, lam, u, params) -> dict: named quantities at an equilibrium (nodes, cable_tension,
-        spring_length).
+    describe(q, lam, u, params) -> :class:`Description`: nodes, cable tensions and spring lengths at an
+        equilibrium.
     admissible(lam, actuator_force) -> Status code: whether the multipliers (cable and bar forces) and
         the actuator forces dEta/du are admissible, CONVERGED if so; e.g. taut cables (lambda > 0) and
         compressed actuators (dEta/du > 0) for the 3-PUPS.

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..model import Model
+from ..model import Description, Model
 from ..solution import Status
 from ..structure import Structure
 
@@ -228,11 +228,11 @@ def model(lay: Layout, q_ref=None, u_ref=None, params_ref=None, loads_ref=None) 
         warm_start=lambda u, p: (q_ref, yes),
         inverse_warm_start=lambda x, p: (u_ref, yes),
         reference=lambda p, f: (params_ref, loads_ref),
-        describe=lambda q, lam, u, p: {
-            "nodes": positions(lay, q),
-            "cable_tension": 2.0 * lam * resolve(lay, u, p).length,
-            "spring_length": _norm(_vectors(positions(lay, q), lay.spring_ends)),
-        },
+        describe=lambda q, lam, u, p: Description(
+            nodes=positions(lay, q),
+            cable_tension=2.0 * lam * resolve(lay, u, p).length,
+            spring_length=_norm(_vectors(positions(lay, q), lay.spring_ends)),
+        ),
         admissible=lambda lam, force: admissible(lay, lam, force),
     )
 

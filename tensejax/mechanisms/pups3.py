@@ -14,7 +14,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..model import Model
+from ..model import Description, Model
 from ..solution import Status
 from . import pups3_closed as closed
 
@@ -160,15 +160,11 @@ def reference(params: Params, loads: Loads) -> tuple[Params, Loads]:
     ), jax.tree.map(jnp.zeros_like, loads)
 
 
-def describe(q: jax.Array, lam: jax.Array, rho: jax.Array, params: Params) -> dict:
+def describe(q: jax.Array, lam: jax.Array, rho: jax.Array, params: Params) -> Description:
     """Quantities a user reads off an equilibrium: nodes, cable tensions 2 lambda_i L (Eq. 40 gives
     sqrt(3)KL/3 unloaded) and spring lengths (Eq. 12)."""
     a, c = nodes(q, rho)
-    return {
-        "nodes": {"A": a, "C": c},
-        "cable_tension": 2.0 * lam * params.L,
-        "spring_length": spring_lengths(q, rho),
-    }
+    return Description(nodes={"A": a, "C": c}, cable_tension=2.0 * lam * params.L, spring_length=spring_lengths(q, rho))
 
 
 def admissible(lam: jax.Array, actuator_force: jax.Array) -> jax.Array:
