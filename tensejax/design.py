@@ -47,7 +47,7 @@ class Design(NamedTuple):
 
     K: jax.Array = 1.0
     K_base: jax.Array = SQRT3 / 3.0
-    L: jax.Array = 0.5**0.5
+    L: jax.Array = Params().L
     m: jax.Array = 0.02 / 9.81
 
     def params(self, g: float = 9.81) -> Params:

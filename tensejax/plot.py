@@ -176,13 +176,17 @@ def force_map(fmap):
 # --- small vibrations (beyond the paper) ----------------------------------------------------------
 
 
-def mode_shapes(modes, L: float = 0.5**0.5, amplitude: float = 0.15):
+def mode_shapes(modes, L: float | None = None, amplitude: float = 0.15):
     """Every mode of a single-configuration :class:`tensejax.vibrations.Modes` in 3D: the equilibrium
     (grey) and the mechanism displaced by +-``amplitude`` along the mode (largest q component; blue, red):
-    actuators A_iC_i (thick), cables C_iC_{i+1}, tripod struts to the apex."""
+    actuators A_iC_i (thick), cables C_iC_{i+1}, tripod struts to the apex. ``L``: the cable length
+    (default the paper's)."""
     import numpy as np
 
+    from .mechanisms.pups3 import Params
     from .vibrations import mode_nodes
+
+    L = Params().L if L is None else L
 
     e = modes.equilibrium
     f = np.asarray(modes.frequencies_hz)
@@ -229,9 +233,9 @@ def fig8_actuator_workspace(L: float, rho_max: float = 3.0, n: int = 48):
     rho3^2; both roots are drawn (the tube's two sheets)."""
     import numpy as np
 
+    from .mechanisms.pups3 import SQRT3 as s3
     from .workspace import singular_vertices
 
-    s3 = 3**0.5
     t = np.linspace(0.0, rho_max, n)
     R1, R2 = np.meshgrid(t, t)
     p1, p2 = R1**2, R2**2

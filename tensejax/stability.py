@@ -112,9 +112,9 @@ def _s1_resolved(rho, L) -> tuple[float, bool]:
     """S1 (Eq. 25) at rho and whether float64 resolves its sign: |S1| must exceed the rounding error
     of its terms, which cancel (exactly, along rho1 = rho2 = rho3, in the quartic ones)."""
     r2, L2 = np.asarray(rho, dtype=float) ** 2, float(L) ** 2
-    terms = (2 + 3**0.5) * L2 * r2.sum() + (r2**2).sum() + r2[0] * r2[1] + r2[0] * r2[2] + r2[1] * r2[2]
+    terms = (2 + closed.SQRT3) * L2 * r2.sum() + (r2**2).sum() + r2[0] * r2[1] + r2[0] * r2[2] + r2[1] * r2[2]
     s1 = float(closed.S1(jnp.asarray(rho, dtype=float), L))
-    return s1, abs(s1) > 64 * np.finfo(float).eps * (terms + (7 + 4 * 3**0.5) * L2**2)
+    return s1, abs(s1) > 64 * np.finfo(float).eps * (terms + (7 + 4 * closed.SQRT3) * L2**2)
 
 
 def boundary_path(rho_inside, direction, L, m: int = 8, closest: float = 1e-6) -> np.ndarray:

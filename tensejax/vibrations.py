@@ -244,7 +244,7 @@ def frequency_map(
     return FrequencyMap(poses.x, poses.y, poses.z, poses.inside, r)
 
 
-def mode_nodes(q, rho, mode, L=0.5**0.5, amplitude: float = 0.1) -> dict:
+def mode_nodes(q, rho, mode, L=Params().L, amplitude: float = 0.1) -> dict:
     """For drawing: nodes A, C (3, 3) and tripod apex T (struts of length L) at the equilibrium q and at
     q +- amplitude * mode / max|mode| (keys ``"0"``, ``"+"``, ``"-"``)."""
     q, mode = jnp.asarray(q, dtype=float), jnp.asarray(mode, dtype=float)
