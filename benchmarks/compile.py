@@ -2,7 +2,8 @@
 
 Every measurement runs in a fresh process. The command is timed three ways: without the persistent
 compilation cache (``TENSEJAX_NO_CACHE=1``), with an empty cache (first use) and with a filled one
-(every later use). Peer: the same command's Python import alone.
+(every later use). Peer: the same command's Python import alone. XLA_FLAGS reach every process, e.g.
+``XLA_FLAGS=--xla_backend_optimization_level=0`` (the test suite's setting, tests/conftest.py).
 
     python benchmarks/compile.py --out compile.json
 """
@@ -37,8 +38,11 @@ t3 = time.perf_counter()
 jax.block_until_ready(compiled(args))
 t4 = time.perf_counter()
 cpu = time.process_time()
+for _ in range(5):  # the compiled chunk's throughput (loaded points, all converging at t = 1)
+    jax.block_until_ready(compiled(args))
+rate = 5 * batch.DEFAULT_CHUNK / (time.perf_counter() - t4)
 print(json.dumps({"cpu_s": cpu, "import_s": t1 - t0, "trace_lower_s": t2 - t1, "xla_compile_s": t3 - t2,
-                  "run_s": t4 - t3, "first_call_s": t4 - t1}))
+                  "run_s": t4 - t3, "first_call_s": t4 - t1, "equilibria_per_s": rate}))
 """
 COMMAND = ["solve", "--rho", "2", "2", "2", "--m", str(0.02 / 9.81), "--json"]
 

@@ -86,26 +86,48 @@ def kkt_matrix(model: Model, inverse: bool, z, theta):
     """F(z; theta) and the KKT matrix J = dF/dz, from one forward Jacobian in q (and u for the inverse
     problem) at fixed parameters: since eta is linear in lambda and phi and the output do not depend
     on it, the lambda columns are [A^T; 0] with A = d phi/dq, read off the q columns."""
+    F, J, _ = _jacobian(model, inverse, z, lambda _: theta, None)
+    return F, J
+
+
+def _jacobian(model: Model, inverse: bool, z, theta_at, t):
+    """F, J (:func:`kkt_matrix`) at theta_at(t), and with a load factor t (not None) dF/dt as one more
+    column of the same forward Jacobian."""
     n, m = model.n_q, model.n_constraints
     lam = z[n : n + m]
+    w0 = jnp.concatenate([z[:n], z[n + m :]] + ([] if t is None else [jnp.reshape(t, (1,))]))
 
     def f(w):
-        F = kkt_residual(model, inverse, jnp.concatenate([w[:n], lam, w[n:]]), theta)
+        u = w[n:] if t is None else w[n:-1]
+        F = kkt_residual(model, inverse, jnp.concatenate([w[:n], lam, u]), theta_at(None if t is None else w[-1]))
         return F, F
 
-    Jw, F = jax.jacfwd(f, has_aux=True)(jnp.concatenate([z[:n], z[n + m :]]))
+    Jw, F = jax.jacfwd(f, has_aux=True)(w0)
+    dFdt = None if t is None else Jw[:, -1]
+    Jw = Jw if t is None else Jw[:, :-1]
     lam_cols = jnp.zeros((len(z), m)).at[:n].set(Jw[n : n + m, :n].T)
-    return F, jnp.concatenate([Jw[:, :n], lam_cols, Jw[:, n:]], axis=1)
+    return F, jnp.concatenate([Jw[:, :n], lam_cols, Jw[:, n:]], axis=1), dFdt
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+def known_kkt_matrix(model: Model, inverse: bool, z, theta, J):
+    """The KKT matrix at (z, theta) when its value J is known already (computed by continuation at z, or
+    within rounding of it): J itself, with the derivatives of :func:`kkt_matrix` (whose value the rule
+    recomputes, so that higher derivatives are exact too). A program that does not differentiate it
+    compiles and evaluates no second KKT matrix."""
+    return J
+
+
+@known_kkt_matrix.defjvp
+def _known_kkt_matrix_jvp(model, inverse, primals, tangents):
+    (z, theta, _), (dz, dtheta, _) = primals, tangents
+    (_, J), (_, dJ) = jax.jvp(partial(kkt_matrix, model, inverse), (z, theta), (dz, dtheta))
+    return J, dJ
 
 
 def linearise(model: Model, inverse: bool, z, theta0, theta1, t, with_t: bool = True):
-    """F, dF/dz (the KKT matrix J, :func:`kkt_matrix`) and dF/dt at load factor t.
-
-    dF/dt is a separate directional derivative (through parameters and loads, which the q tangents
-    of J then need not carry). ``with_t=False`` skips it (None is returned in its place).
-    """
-    fun = partial(kkt_residual, model, inverse)
-    F, J = kkt_matrix(model, inverse, z, lerp(theta0, theta1, t))
+    """F, dF/dz (the KKT matrix J, :func:`kkt_matrix`) and dF/dt at load factor t, all from one forward
+    Jacobian (dF/dt its one more column). ``with_t=False`` skips dF/dt (None is returned in its place)."""
     if not with_t:
-        return F, J, None
-    return F, J, jax.jvp(lambda t: fun(z, lerp(theta0, theta1, t)), (t,), (jnp.ones_like(t),))[1]
+        return (*kkt_matrix(model, inverse, z, lerp(theta0, theta1, t)), None)
+    return _jacobian(model, inverse, z, lambda s: lerp(theta0, theta1, s), jnp.asarray(t, dtype=float))

@@ -23,16 +23,14 @@ import jax  # noqa: E402
 import tensejax  # noqa: E402, F401
 from tensejax.batch import CPU_COMPILER_OPTIONS  # noqa: E402
 
-# Compilation is most of the suite's time, so the tests compile for compile time: XLA's backend (LLVM)
-# optimisation level 0 (the solver compiles in about half the time and runs about 2.8x slower; the same
-# IEEE arithmetic, results equal to rounding), and tensejax's CPU_COMPILER_OPTIONS also for the programs
-# that a test's transformation nests (eager jax.jacfwd of tensejax.solve, as in notebook 01), which
-# tensejax itself compiles with XLA's defaults. Passed as process-wide flags, before the CPU backend
-# starts, to this process and every process it starts (notebook kernels, the command line, worker
-# interpreters; tests that set XLA_FLAGS for a subprocess append to these).
-XLA_CPU_FLAGS = " ".join(
-    [f"--{k}={str(v).lower()}" for k, v in CPU_COMPILER_OPTIONS.items()] + ["--xla_backend_optimization_level=0"]
-)
+# tensejax compiles its own top-level programs with CPU_COMPILER_OPTIONS; a program that a test's
+# transformation nests (eager jax.jacfwd of tensejax.solve, as in notebook 01) compiles with XLA's
+# defaults, which take ~1.5x as long for the same code. The tests pass the options as process-wide flags
+# too, before the CPU backend starts, to this process and every process it starts (notebook kernels, the
+# command line, worker interpreters; tests that set XLA_FLAGS for a subprocess append to these). (XLA's
+# backend optimisation level 0 was measured too: compile 28 % less, but the suite ran longer, the
+# programs 2.8x slower; CHANGELOG.md.)
+XLA_CPU_FLAGS = " ".join(f"--{k}={str(v).lower()}" for k, v in CPU_COMPILER_OPTIONS.items())
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {XLA_CPU_FLAGS}".strip()
 from tensejax.cache import enable_persistent_cache  # noqa: E402
 
