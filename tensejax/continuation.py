@@ -45,7 +45,6 @@ class Options(NamedTuple):
 class _Trip(NamedTuple):
     z: jax.Array  # current Newton iterate at load factor t_try
     z_acc: jax.Array  # last accepted equilibrium
-    J_acc: jax.Array  # the KKT matrix there (before the polishing step)
     zdot_acc: jax.Array  # tangent dz/dt there
     z_pred: jax.Array  # predictor of the current increment
     t_acc: jax.Array
@@ -60,12 +59,11 @@ class _Trip(NamedTuple):
 
 
 class Reached(NamedTuple):
-    """What :func:`continuation` returns: the last accepted equilibrium z at load factor t, the KKT matrix
-    J computed there (at z less its polishing Newton step, below 1e-8), why continuation stopped
-    (``status``, CONVERGED when t = 1) and the Newton (and quasi-Newton) iterations it took."""
+    """What :func:`continuation` returns: the last accepted equilibrium z at load factor t, why
+    continuation stopped (``status``, CONVERGED when t = 1) and the Newton (and quasi-Newton)
+    iterations it took."""
 
     z: jax.Array
-    J: jax.Array
     t: jax.Array
     status: jax.Array
     iterations: jax.Array
@@ -75,9 +73,8 @@ def first_increment(model: Model, inverse: bool, z0, theta0, theta1, opts: Optio
     """The corrector of the first increment, the whole load at once (for most points the only one):
     the tangent predictor from the reference z0, then Broyden iterations at t = 1 starting from the
     inverse of the reference's KKT matrix (one factorisation, then residuals only). Returns whether
-    the reference is admissible, the iterate reached, the predictor, the tangent dz/dt and the KKT
-    matrix at the reference, and the iteration count; :func:`continuation` tests or corrects the
-    iterate."""
+    the reference is admissible, the iterate reached, the predictor, the tangent dz/dt at the
+    reference, and the iteration count; :func:`continuation` tests or corrects the iterate."""
     fun = partial(kkt_residual, model, inverse)
     F0, J0, dF0 = linearise(model, inverse, z0, theta0, theta1, 0.0)
     ok = (jnp.max(jnp.abs(F0)) <= opts.tol) & (
@@ -104,7 +101,7 @@ def first_increment(model: Model, inverse: bool, z0, theta0, theta1, opts: Optio
 
     z_pred = z0 + zdot
     z, _, _, k = jax.lax.while_loop(going, broyden, (z_pred, fun(z_pred, theta1), sol[:, :-1], 0))
-    return ok, z, z_pred, zdot, J0, k
+    return ok, z, z_pred, zdot, k
 
 
 def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options) -> Reached:
@@ -138,7 +135,6 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         # the Newton step at a converged point is free and small: take it (quadratic polish)
         polish = jnp.where(jnp.max(jnp.abs(dz)) < 1e-8, dz, 0.0)
         z_acc = jnp.where(accept, s.z + polish, s.z_acc)
-        J_acc = jnp.where(accept, J, s.J_acc)
         zdot_acc = jnp.where(accept, zdot, s.zdot_acc)
         finished = accept & (s.t_try >= 1.0)
         dt = jnp.where(accept, jnp.where(s.started, 2.0 * s.dt, s.dt), jnp.where(fail, 0.5 * s.dt, s.dt))
@@ -151,7 +147,6 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         return _Trip(
             z=jnp.where(new_increment, z_pred, s.z + step),
             z_acc=z_acc,
-            J_acc=J_acc,
             zdot_acc=zdot_acc,
             z_pred=jnp.where(new_increment, z_pred, s.z_pred),
             t_acc=t_acc,
@@ -167,12 +162,11 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
 
     # where the reference is admissible, the machine starts at the corrected first increment (t = 1);
     # elsewhere at the reference (t = 0), whose first trip reports why it cannot be accepted
-    ok, z1, z_pred, zdot, J0, k = first_increment(model, inverse, z0, theta0, theta1, opts)
+    ok, z1, z_pred, zdot, k = first_increment(model, inverse, z0, theta0, theta1, opts)
     zero = jnp.zeros(())
     init = _Trip(
         z=jnp.where(ok, z1, z0),
         z_acc=z0,
-        J_acc=J0,
         zdot_acc=jnp.where(ok, zdot, 0.0),
         z_pred=jnp.where(ok, z_pred, z0),
         t_acc=zero,
@@ -187,4 +181,4 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
     )
     s = jax.lax.while_loop(lambda s: ~s.done & (s.trips < opts.max_trips), body, init)
     status = jnp.where(s.done, s.status, Status.MAX_TRIPS)  # stopped by the trip cap, not by a decision
-    return Reached(z=s.z_acc, J=s.J_acc, t=s.t_acc, status=status, iterations=s.iterations)
+    return Reached(z=s.z_acc, t=s.t_acc, status=status, iterations=s.iterations)

@@ -15,16 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from .continuation import Options, continuation
-from .kkt import (
-    actuator_force,
-    kkt_matrix,
-    kkt_residual,
-    known_kkt_matrix,
-    lerp,
-    multipliers,
-    reduced_hessian_min_eig,
-    split_unknowns,
-)
+from .kkt import actuator_force, kkt_matrix, kkt_residual, lerp, multipliers, reduced_hessian_min_eig, split_unknowns
 from .linalg import linear_solve
 from .model import Model
 from .solution import Equilibrium, Status
@@ -94,8 +85,7 @@ def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options, a
     z = implicit(model, inverse, stop(reached.z), theta_t)
     q, lam, u = split_unknowns(model, z, theta_t, inverse)
     _, params_t, loads_t = theta_t
-    F = kkt_residual(model, inverse, z, theta_t)
-    J = known_kkt_matrix(model, inverse, z, theta_t, stop(reached.J))
+    F, J = kkt_matrix(model, inverse, z, theta_t)
     n, m = model.n_q, model.n_constraints
     eig = reduced_hessian_min_eig(J[:n, :n], J[n : n + m, :n])
     # one stability test for the status and for ``stable``: the smallest eigenvalue at the point returned

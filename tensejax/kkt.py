@@ -109,22 +109,6 @@ def _jacobian(model: Model, inverse: bool, z, theta_at, t):
     return F, jnp.concatenate([Jw[:, :n], lam_cols, Jw[:, n:]], axis=1), dFdt
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0, 1))
-def known_kkt_matrix(model: Model, inverse: bool, z, theta, J):
-    """The KKT matrix at (z, theta) when its value J is known already (computed by continuation at z, or
-    within rounding of it): J itself, with the derivatives of :func:`kkt_matrix` (whose value the rule
-    recomputes, so that higher derivatives are exact too). A program that does not differentiate it
-    compiles and evaluates no second KKT matrix."""
-    return J
-
-
-@known_kkt_matrix.defjvp
-def _known_kkt_matrix_jvp(model, inverse, primals, tangents):
-    (z, theta, _), (dz, dtheta, _) = primals, tangents
-    (_, J), (_, dJ) = jax.jvp(partial(kkt_matrix, model, inverse), (z, theta), (dz, dtheta))
-    return J, dJ
-
-
 def linearise(model: Model, inverse: bool, z, theta0, theta1, t, with_t: bool = True):
     """F, dF/dz (the KKT matrix J, :func:`kkt_matrix`) and dF/dt at load factor t, all from one forward
     Jacobian (dF/dt its one more column). ``with_t=False`` skips dF/dt (None is returned in its place)."""

@@ -382,9 +382,7 @@ def test_the_limit_is_genuine(sweeps, half):
     eig0 = reduced_hessian(np.asarray(e.q[i0]), *point(i0, rho, params, np.zeros((N, 3, 3)), tripod))
     eig = reduced_hessian(q, r, *scaled(t))
     assert 0 < eig < 0.01 * eig0
-    # reported from the KKT matrix of the trip that accepted the point, before its polishing Newton step
-    # (|dz| < 1e-8): equal to the eigenvalue at the returned q to ~1e-8 |d eig / dz|
-    np.testing.assert_allclose(e.min_reduced_hessian_eig[i], eig, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(e.min_reduced_hessian_eig[i], eig, rtol=1e-6)
     x_last = np.asarray(e.x[i])
     near, far = (
         np.linalg.norm(np.asarray(pups3.output(jnp.array(scipy_minimum(q, r, *scaled(t * f))), r)) - x_last)
