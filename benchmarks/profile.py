@@ -110,8 +110,8 @@ def main() -> None:
     ok = np.asarray(e.status) == tj.Status.CONVERGED
     z = jnp.concatenate([e.q, e.lam], axis=1)
     iterations = float(np.mean(np.asarray(e.iterations)[ok]))
-    kkt = jax.vmap(lambda z, rho: kkt.kkt_matrix(MODEL, False, z, (rho, params, zero_loads()))[1])
-    J = tj.jit(kkt)(z, rho)
+    matrices = jax.vmap(lambda z, rho: kkt.kkt_matrix(MODEL, False, z, (rho, params, zero_loads()))[1])
+    J = tj.jit(matrices)(z, rho)
 
     out, flops = {}, {}
     for name, fn in phases(params).items():
