@@ -93,11 +93,11 @@ def main():
     r = ws.Range()
     res = {"machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "jax": jax.__version__}}
 
-    t_slices, v = best_of(lambda: ws.volume(r, dz=0.01, nx=2000)["volume"])
+    t_slices, v = best_of(lambda: ws.volume(r, dz=0.01)["volume"])
     t_mc, mc = best_of(lambda: ws.volume_monte_carlo(r, n=4_000_000))
     t_np, v_np = best_of(lambda: numpy_slice_volume(r, dz=0.01, n=1000), repeat=1)
     res["volume"] = {
-        "tensejax_slices": {"volume": v, "seconds": t_slices, "dz": 0.01, "x_lines": 2000},
+        "tensejax_slices": {"volume": v, "seconds": t_slices, "dz": 0.01, "areas": "exact (boundary arcs)"},
         "tensejax_monte_carlo": {"volume": mc["volume"], "stderr": mc["stderr"], "seconds": t_mc, "samples": 4_000_000},
         "numpy_grid_loop": {"volume": v_np, "seconds": t_np, "dz": 0.01, "grid": "1000 x 1000 per slice"},
         "speedup_slices_vs_numpy": t_np / t_slices,

@@ -333,3 +333,22 @@ def design_history(result: dict):
     ax1.legend()
     fig.suptitle(f"verified optimum: {result['objective_final']:.4g} (from {result['objective_initial']:.4g})")
     return fig
+
+
+def pareto_front(result: dict):
+    """Usable workspace volume against the smallest stiffness over it (``tensejax.tradeoff.pareto``): the
+    verified non-dominated designs joined in order, the dominated ones grey, each labelled L; [rho range]."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.6), constrained_layout=True)
+    point = lambda d: (d["verification"]["usable_volume"], d["verification"]["min_stiffness"])  # noqa: E731
+    front = [point(d) for d in result["front"]]
+    ax.scatter(*zip(*(point(d) for d in result["designs"]), strict=True), c="0.7", s=18, label="dominated")
+    ax.plot(*zip(*front, strict=True), "o-", color="C0", label="non-dominated (verified)")
+    for d in result["front"]:
+        v = d["variables"]
+        ax.annotate(f"L {v['L']:.2f}; [{v['rho_min']:.2f}, {v['rho_max']:.2f}]", point(d), fontsize=7,
+                    xytext=(4, 3), textcoords="offset points")  # fmt: skip
+    s = result["setup"]
+    ax.set(xlabel=f"usable workspace volume (z > {s['clearance']:g})", ylabel="smallest stiffness over it (units of K)",
+           title=f"workspace against stiffness under gravity, m g = {s['m'] * s['g']:.3g}")  # fmt: skip
+    ax.legend(fontsize=8)
+    return fig

@@ -86,41 +86,99 @@ def bounds(r: Range) -> np.ndarray:
     return np.array([[lo[0], hi[0]], [lo[1], hi[1]], [0.0, r.rho_max]])
 
 
-def _chord(x, z, r: Range):
-    """Exact length of the workspace's intersection with the line (x, ., z): the circles of the six
-    spheres at height z cut the line at <= 12 ordinates; between consecutive ones membership is constant
-    and tested at the midpoint."""
-    c = shell_centres(r.L)
-    d2 = (x - c[:, 0]) ** 2
-    half = jnp.sqrt(jnp.maximum(jnp.stack([r.rho_min**2, r.rho_max**2])[:, None] - z**2 - d2, 0.0))
-    y = jnp.sort(jnp.concatenate([(c[:, 1] - half).ravel(), (c[:, 1] + half).ravel()]))
-    mid = 0.5 * (y[1:] + y[:-1])
-    pts = jnp.stack([jnp.full_like(mid, x), mid, jnp.full_like(mid, z)], axis=-1)
-    return jnp.sum(jnp.where(margin(pts, r) > 0, jnp.diff(y), 0.0))
+def _circles(z, r: Range):
+    """The six circles in which the plane at height z cuts the shells: centres (6, 2), radii (6,) and the
+    side the workspace lies on (+1 inside an outer circle, -1 outside an inner one). A sphere that does
+    not reach z gives radius 0 (no constraint for an inner one; an empty slice for an outer one)."""
+    c = shell_centres(r.L)[:, :2]
+    r2 = jnp.concatenate([jnp.full(3, r.rho_max**2), jnp.full(3, r.rho_min**2)]) - z**2
+    radius = jnp.where(r2 > 0, jnp.sqrt(jnp.where(r2 > 0, r2, 1.0)), 0.0)
+    return jnp.concatenate([c, c]), radius, jnp.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
 
 
-def slice_areas(z: jax.Array, r: Range, nx: int = 4000) -> jax.Array:
-    """Area of the workspace slices at heights z (m,): exact in y (``_chord``), midpoint rule with nx
-    lines in x. The paper uses the boundary polygon and the divergence theorem (Sec. 4.6, [29])."""
-    (x0, x1), _, _ = bounds(r)
-    h = (x1 - x0) / nx
-    xs = x0 + h * (jnp.arange(nx) + 0.5)
-    chords = jit(jax.vmap(jax.vmap(_chord, (0, None, None)), (None, 0, None)), static_argnums=2)
-    return h * chords(xs, jnp.asarray(z, dtype=float), r).sum(axis=-1)
+def _slice_area(z, r: Range):
+    """Exact area of the workspace slice at height z by Green's theorem, A = 1/2 (contour integral of
+    x dy - y dx) over the boundary arcs (Sec. 4.6 uses a boundary polygon and the divergence theorem [29]).
+
+    Each circle is cut at its intersections with the five others; an arc between consecutive cuts is on
+    the boundary when its midpoint satisfies the other five constraints. An arc [t1, t2] of the circle
+    (c, R), traversed with the region on its left (s = +1 outer, -1 inner), contributes
+    s/2 (R cx (sin t2 - sin t1) - R cy (cos t2 - cos t1) + R^2 (t2 - t1)). The area of an intersection of
+    disks is C^1 in their centres and radii, so autodiff of this gives the exact derivative."""
+    c, R, side = _circles(z, r)
+    d_vec = c[None, :, :] - c[:, None, :]  # [k, j]: from centre k to centre j
+    apart = jnp.sum(d_vec**2, axis=-1) > 0  # False for a circle and its concentric partner
+    d_vec = jnp.where(apart[..., None], d_vec, 1.0)  # (safe values where unused: no NaN in any derivative)
+    d = jnp.sqrt(jnp.sum(d_vec**2, axis=-1))
+    safe_R = jnp.where(R > 0, R, 1.0)
+    cos_a = (R[:, None] ** 2 + d**2 - R[None, :] ** 2) / (2 * safe_R[:, None] * d)
+    cuts = (jnp.abs(cos_a) < 1) & (R[:, None] > 0) & (R[None, :] > 0) & apart
+    alpha = jnp.arccos(jnp.where(cuts, cos_a, 0.0))
+    phi = jnp.arctan2(d_vec[..., 1], d_vec[..., 0])
+    angles = jnp.where(cuts[..., None], jnp.stack([phi - alpha, phi + alpha], axis=-1), 0.0)
+    t = jnp.sort(jnp.concatenate([jnp.zeros((6, 1)), jnp.mod(angles.reshape(6, 12), 2 * jnp.pi)], axis=1), axis=1)
+    t1, t2 = t, jnp.concatenate([t[:, 1:], jnp.full((6, 1), 2 * jnp.pi)], axis=1)
+    mid = 0.5 * (t1 + t2)
+    p = c[:, None, :] + R[:, None, None] * jnp.stack([jnp.cos(mid), jnp.sin(mid)], axis=-1)  # (6, 13, 2)
+    dist2 = jnp.sum((p[:, :, None, :] - c[None, None, :, :]) ** 2, axis=-1)  # (6, 13, 6 others)
+    dist = jnp.where(dist2 > 0, jnp.sqrt(jnp.where(dist2 > 0, dist2, 1.0)), 0.0)
+    holds = (side * (R - dist) > 0) | ((side < 0) & (R == 0))  # an inner sphere below z constrains nothing
+    on = jnp.all(holds | jnp.eye(6, dtype=bool)[:, None, :], axis=-1) & (R[:, None] > 0)
+    cx, cy, Rk = c[:, 0:1], c[:, 1:2], R[:, None]
+    piece = Rk * cx * (jnp.sin(t2) - jnp.sin(t1)) - Rk * cy * (jnp.cos(t2) - jnp.cos(t1)) + Rk**2 * (t2 - t1)
+    area = 0.5 * jnp.sum(jnp.where(on, side[:, None] * piece, 0.0))
+    return jnp.where(z < r.rho_max, area, 0.0)
 
 
-def slices(r: Range, dz: float = 0.01, nx: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+def slice_areas(z: jax.Array, r: Range) -> jax.Array:
+    """Exact areas of the workspace slices at heights z (m,) (``_slice_area``); traceable and
+    differentiable in z and in every field of ``r``."""
+    return _slice_areas(jnp.asarray(z, dtype=float), Range(*(jnp.asarray(v, dtype=float) for v in r)))
+
+
+@jit
+def _slice_areas(z, r: Range):
+    return jax.vmap(_slice_area, (0, None))(z, r)
+
+
+def slice_heights(dz: float, z_from: float, z_to: float) -> np.ndarray:
+    """Slice mid-heights z_k = z_from + (k + 1/2) dz covering (z_from, z_to)."""
+    return z_from + dz * (np.arange(max(0, int(np.ceil((z_to - z_from) / dz)))) + 0.5)
+
+
+def slices(r: Range, dz: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
     """Slice heights z_k = (k + 1/2) dz over (0, rho_max) and their areas."""
-    z = dz * (np.arange(int(np.ceil(r.rho_max / dz))) + 0.5)
-    return z, np.asarray(slice_areas(z, r, nx))
+    z = slice_heights(dz, 0.0, r.rho_max)
+    return z, np.asarray(slice_areas(z, r))
 
 
-def volume(r: Range, dz: float = 0.01, nx: int = 4000) -> dict:
-    """Volume of the z > 0 Cartesian workspace as the paper computes it: sum_k A(z_k) dz (Sec. 4.6)."""
-    z, area = slices(r, dz, nx)
+def volume(r: Range, dz: float = 0.01) -> dict:
+    """Volume of the z > 0 Cartesian workspace as the paper computes it: sum_k A(z_k) dz (Sec. 4.6), the
+    areas exact (``_slice_area``), the sum the midpoint rule in z."""
+    z, area = slices(r, dz)
     inside = z[area > 0]
     z_range = [float(inside.min() - dz / 2), float(inside.max() + dz / 2)] if inside.size else [0.0, 0.0]
     return {"volume": float(area.sum() * dz), "z": z, "area": area, "z_range": z_range}
+
+
+def volume_above(r: Range, z_from: float = 0.0, *, dz: float = 0.01, z_to: float | None = None) -> jax.Array:
+    """The slice sum of :func:`volume` over the slices above ``z_from`` (the usable workspace above a
+    clearance) as a JAX scalar, differentiable in every field of ``r``: the slice heights are fixed and
+    each area is exact and C^1 in L, rho_min and rho_max, so autodiff gives the exact gradient of this sum,
+    the quantity central differences of :func:`volume` approximate. ``z_to`` (static) bounds the slices:
+    default ``r.rho_max``, which must then be concrete; under a transformation pass an upper bound."""
+    if z_to is None:
+        if isinstance(r.rho_max, jax.core.Tracer):
+            raise ValueError("volume_above: pass z_to (an upper bound of rho_max) when rho_max is traced")
+        z_to = float(r.rho_max)
+    return dz * jnp.sum(slice_areas(slice_heights(dz, float(z_from), float(z_to)), r))
+
+
+def volume_gradient(r: Range, dz: float = 0.01) -> dict:
+    """d(volume)/d(L, rho_min, rho_max) of :func:`volume`, by forward-mode autodiff of the same sum."""
+    z_to = float(r.rho_max) + 4 * dz  # room for a perturbed rho_max's slices; those above rho_max are empty
+    grad = jax.jacfwd(lambda p: volume_above(Range(*p), dz=dz, z_to=z_to))(jnp.asarray(r, dtype=float))
+    return dict(zip(Range._fields, np.asarray(grad).tolist(), strict=True))
 
 
 def volume_monte_carlo(r: Range, n: int = 4_000_000, seed: int = 0, chunk: int = 1_000_000) -> dict:

@@ -16,10 +16,9 @@ PAPER = ws.Range()  # L = sqrt(2)/2, rho in [1.5, 3] (Fig. 9)
 
 
 def test_slice_sum_volume_agrees_with_monte_carlo():
-    # coarse for test time: dz = 0.05 and 1000 x lines change the volume by < 0.05 % (checked against
-    # dz = 0.01, 4000 lines in the report); 2e6 samples give a standard error of ~0.13 %, so 0.5 % is
+    # coarse for test time: dz = 0.05 changes the volume by < 0.05 % (against dz = 0.01 in the report); 2e6 samples give a standard error of ~0.13 %, so 0.5 % is
     # about 4 standard errors.
-    v = ws.volume(PAPER, dz=0.05, nx=1000)
+    v = ws.volume(PAPER, dz=0.05)
     mc = ws.volume_monte_carlo(PAPER, n=2_000_000, chunk=500_000)
     assert abs(v["volume"] - mc["volume"]) / mc["volume"] < 0.005
     assert mc["stderr"] / mc["volume"] < 0.002
@@ -33,9 +32,9 @@ def test_slice_areas_of_a_single_shell():
     r = ws.Range(L=1e-6, rho_min=1.0, rho_max=2.0)
     z = np.array([0.3, 0.9, 1.2, 1.8])
     exact = np.pi * (r.rho_max**2 - np.maximum(r.rho_min, z) ** 2)
-    # midpoint rule in x over chords exact in y: error ~ h^1.5 at the tangencies, h = 4/1000
-    np.testing.assert_allclose(ws.slice_areas(z, r, nx=1000), exact, rtol=1e-3)
-    v = ws.volume(r, dz=0.05, nx=1000)["volume"]
+    # exact areas (boundary arcs): the centres 1e-6 apart move them by ~1e-6
+    np.testing.assert_allclose(ws.slice_areas(z, r), exact, rtol=1e-5)
+    v = ws.volume(r, dz=0.05)["volume"]
     assert v == pytest.approx(2 / 3 * np.pi * (r.rho_max**3 - r.rho_min**3), rel=2e-3)  # + midpoint rule in z
 
 
@@ -75,7 +74,7 @@ def test_singular_vertices_lie_on_the_boundary():
 
 
 def test_cli_workspace_json_and_exit_codes(capsys, tmp_path):
-    code = run(["workspace", "--json", "--dz", "0.05", "--nx", "1000", "--samples", "2000000"])
+    code = run(["workspace", "--json", "--dz", "0.05", "--samples", "2000000"])
     assert code == 0
     d = json.loads(capsys.readouterr().out)
     for key in ("volume", "volume_check", "volume_check_method", "z_range", "slices"):

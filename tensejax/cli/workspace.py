@@ -15,14 +15,14 @@ def _cmd_workspace(args) -> int:
     rng = ws.validate_range(ws.Range(L=args.L, rho_min=args.rho_min, rho_max=args.rho_max))
     if args.actuator:
         return _actuator_workspace(args, rng)
-    if args.nx < 1 or args.samples < 1:
-        raise InvalidInput("--nx and --samples must be >= 1")
+    if args.samples < 1:
+        raise InvalidInput("--samples must be >= 1")
     params = params_from(args)
     forces, tripod = loads_from(args)
     loaded = params.m * params.g != 0 or np.any(forces) or np.any(tripod)
     chunks = ws.loaded_chunks(rng, args.spacing) if loaded else 0
     with Progress("workspace", 2 + chunks) as bar:
-        v = ws.volume(rng, args.dz, args.nx)
+        v = ws.volume(rng, args.dz)
         bar.update(1)
         mc = ws.volume_monte_carlo(rng, args.samples)
         bar.update(1)
@@ -106,7 +106,7 @@ def add_workspace(sub) -> None:
         "workspace",
         help="actuator and Cartesian workspaces (Figs. 8, 9), their volume, and the workspace under loads",
         description="Cartesian workspace (Sec. 4.6): the z > 0 points whose actuator lengths (Eqs. 26-28) lie in "
-        "[rho-min, rho-max]; slice areas and the volume summed over dz (the paper's method), checked by Monte "
+        "[rho-min, rho-max]; exact slice areas and the volume summed over dz (the paper's method), checked by Monte "
         "Carlo. With gravity (--m) or loads (--force, --tripod) also the loaded workspace: grid points where "
         "inverse statics finds a stable equilibrium with taut cables, compressed actuators and rho in range. "
         "With --actuator: the actuator workspace S1 > 0 (Sec. 4.5) in the range cube and Fig. 8.",
@@ -115,7 +115,6 @@ def add_workspace(sub) -> None:
     p.add_argument("--rho-min", type=finite_float, default=1.5, help="shortest actuator length (default 1.5)")
     p.add_argument("--rho-max", type=finite_float, default=3.0, help="longest actuator length (default 3)")
     p.add_argument("--dz", type=positive_float, default=0.01, help="slice spacing (default 0.01, the paper's)")
-    p.add_argument("--nx", type=int, default=2000, help="x lines per slice area (default 2000)")
     p.add_argument("--samples", type=int, default=4_000_000, help="Monte Carlo samples of the check (default 4e6)")
     p.add_argument("--spacing", type=positive_float, default=0.2, help="grid spacing of the loaded workspace (0.2)")
     p.add_argument("--actuator", action="store_true", help="the actuator workspace instead (Fig. 8 with --plot)")

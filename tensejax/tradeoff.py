@@ -1,0 +1,353 @@
+"""Workspace against stiffness: the cable length L, the springs and the actuator range designed together.
+
+The usable workspace is the Cartesian workspace (Sec. 4.6) above a clearance height h. Its volume V_h is
+the slice sum over the slices above h (``workspace.volume_above``: exact slice areas, so its gradient in
+L, rho_min and rho_max is exact). Its weakest point is measured by S, the smallest stiffness over it under
+gravity: a soft minimum (``design.soft_min``, temperature tau on log stiffness) of the absolute stiffness
+of C1..C3 along X, Y, Z (Eq. 18 times K, exact compliance of ``tensejax.stiffness``) over an n^3 grid of
+the actuator range, rho = rho_min + (rho_max - rho_min) t with t in [0, 1]^3. Each grid point is weighted
+by a smooth step of its clearance z(rho) - h (Eqs. 22-24; zero outside S1 > 0, Eq. 25), so that points
+enter the minimum smoothly as the range moves and S is differentiable in every variable (implicit
+differentiation of every equilibrium, Eq. 14). The clearance is needed: the stiffness vanishes on the
+singular boundary z = 0 (S1 = 0, Sec. 4.4), so the smallest stiffness over the whole workspace is 0 for
+every design.
+
+Variables x = (K, K_base, L, rho_min, rho_max) with a linear feasible set A x <= b (:func:`constraints`).
+The Pareto front of (V_h, S) comes from a batch of weighted problems, maximise
+(1 - w) log V_h + w log S for weights w in (0, 1), each weight from several starts: every (weight, start)
+pair is one row of one batch, all rows advanced together by Adam and projected back on the feasible set
+(Dykstra's alternating projections, exact for an intersection of half-spaces).
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import stiffness, workspace
+from .batch import jit
+from .continuation import Options
+from .design import OPTIONS, soft_min
+from .mechanisms import pups3_closed as closed
+from .mechanisms.pups3 import SQRT3, Params
+from .solution import Status
+from .statics import solve
+
+VARIABLES = ("K", "K_base", "L", "rho_min", "rho_max")
+PAPER = np.array([1.0, SQRT3 / 3.0, Params().L, 1.5, 3.0])  # the paper's springs, cable length and range
+# Starts: the paper's design folds under gravity at 6 of the 27 points of its usable workspace, so the
+# defaults keep its springs and cable length with a shorter range, and a compact design with longer cables.
+STARTS = np.array([[1.0, SQRT3 / 3.0, Params().L, 1.25, 2.5], [1.0, SQRT3 / 3.0, 0.9, 1.2, 2.0]])
+# The optimiser's solves stop a point after 32 trips (folds, resolved to 1e-2 of the load): the points of
+# a feasible design converge in fewer than 10, a point that needs more is next to a fold. Verification
+# re-solves with design.OPTIONS.
+FAST = OPTIONS._replace(min_increment=1e-2, max_trips=32)
+# A point of the usable workspace whose equilibrium fails (it folds under gravity: the stiffness has gone
+# to zero on the way) counts with this stiffness: leaving it out would reward a design for failing there.
+FAILED = 1e-6
+
+
+class Limits(NamedTuple):
+    """The feasible set: spring budget 3 (K + K_base) <= budget (the paper's springs spend 3 (1 + sqrt(3)/3)),
+    each spring family >= k_min, L_min <= L <= L_max, actuators between rho_lo and rho_hi (the paper's
+    longest is 3), stroke rho_max <= stroke rho_min (the paper's 3 / 1.5) and a range at least ``width``."""
+
+    budget: float = 3.0 * (1.0 + SQRT3 / 3.0)
+    k_min: float = 0.05
+    L_min: float = 0.5
+    L_max: float = 1.0
+    rho_lo: float = 0.5
+    rho_hi: float = 3.0
+    stroke: float = 2.0
+    width: float = 0.1
+
+
+class Setup(NamedTuple):
+    """How the objectives are evaluated: clearance h, grid points per side of the actuator range, soft-min
+    temperature, width of the clearance weight's smooth step, slice spacing, gravity (m g = 0.02 K at the
+    paper's K)."""
+
+    clearance: float = 1.0
+    grid: int = 3
+    tau: float = 0.1
+    width: float = 0.1
+    dz: float = 0.02
+    m: float = 0.02 / 9.81
+    g: float = 9.81
+
+
+def constraints(limits: Limits) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
+    """Names, A and b of the feasible set A x <= b over x = (K, K_base, L, rho_min, rho_max)."""
+    rows = {
+        "total_spring_stiffness": ([3, 3, 0, 0, 0], limits.budget),
+        "K_min": ([-1, 0, 0, 0, 0], -limits.k_min),
+        "K_base_min": ([0, -1, 0, 0, 0], -limits.k_min),
+        "L_min": ([0, 0, -1, 0, 0], -limits.L_min),
+        "L_max": ([0, 0, 1, 0, 0], limits.L_max),
+        "rho_lo": ([0, 0, 0, -1, 0], -limits.rho_lo),
+        "rho_hi": ([0, 0, 0, 0, 1], limits.rho_hi),
+        "stroke": ([0, 0, 0, -limits.stroke, 1], 0.0),
+        "range_width": ([0, 0, 0, 1, -1], -limits.width),
+    }
+    return tuple(rows), np.array([a for a, _ in rows.values()], float), np.array([b for _, b in rows.values()])
+
+
+def project(x: np.ndarray, limits: Limits, iterations: int = 500) -> np.ndarray:
+    """Euclidean projection of each row of x (..., 5) on the feasible set (Dykstra's algorithm over its
+    half-spaces, which converges to the projection on their intersection)."""
+    _, A, b = constraints(limits)
+    x = np.array(x, dtype=float)
+    increments = np.zeros((len(b),) + x.shape)
+    for _ in range(iterations):
+        for i, (a, bi) in enumerate(zip(A, b, strict=True)):
+            y = x + increments[i]
+            x = y - np.maximum(y @ a - bi, 0.0)[..., None] * a / (a @ a)
+            increments[i] = y - x
+    return x
+
+
+# --- the two objectives ---------------------------------------------------------------------------
+
+
+def range_grid(x, n: int) -> jax.Array:
+    """The n^3 actuator inputs rho_min + (rho_max - rho_min) t of a design x (..., 5), shape (..., n^3, 3)."""
+    t = jnp.linspace(0.0, 1.0, n)
+    unit = jnp.stack(jnp.meshgrid(t, t, t, indexing="ij"), axis=-1).reshape(-1, 3)
+    return x[..., 3, None, None] + (x[..., 4, None, None] - x[..., 3, None, None]) * unit
+
+
+def clearance_weight(rho, L, setup: Setup) -> jax.Array:
+    """Smooth step 3 s^2 - 2 s^3 of s = (z(rho) - h) / width clipped to [0, 1], z from the closed form
+    (Eqs. 22-24); 0 outside the actuator workspace S1 > 0. rho (..., 3), L (...) -> (...)."""
+    s1 = jnp.vectorize(closed.S1, signature="(3),()->()")(rho, L)
+    z = jnp.sqrt(3 * (2 - SQRT3) * jnp.where(s1 > 0, s1, 1.0)) / (3 * L)
+    s = jnp.clip((z - setup.clearance) / setup.width, 0.0, 1.0)
+    return jnp.where(s1 > 0, s * s * (3 - 2 * s), 0.0)
+
+
+def _params(x, setup: Setup) -> Params:
+    K = x[..., 0, None]
+    return Params(K=K, L=x[..., 2, None], m=setup.m, g=setup.g, base_ratio=x[..., 1, None] / K)
+
+
+def analyse(x, setup: Setup, options: Options = OPTIONS):
+    """(log V_h, log S, failed points, stiffness (..., n^3, 3, 3), weights (..., n^3)) of designs x (..., 5).
+    A failed equilibrium above the clearance counts with the stiffness ``FAILED`` (and is counted); a
+    design without a point above the clearance has log S = -inf."""
+    z_to = float(np.ceil((Limits().rho_hi + 1.0) / setup.dz) * setup.dz)
+    vol = lambda v: workspace.volume_above(workspace.Range(v[2], v[3], v[4]), setup.clearance, dz=setup.dz, z_to=z_to)
+    volume = jnp.vectorize(vol, signature="(5)->()")(x)
+    rho = range_grid(x, setup.grid)
+    clear = clearance_weight(rho, jnp.broadcast_to(x[..., 2, None], rho.shape[:-1]), setup)
+    # points below the clearance do not count: solve the range's centre there instead (near S1 = 0 the
+    # continuation takes hundreds of trips, and a batch runs as long as its slowest point)
+    centre = jnp.broadcast_to(0.5 * (x[..., 3, None, None] + x[..., 4, None, None]), rho.shape)
+    params = _params(x, setup)
+    eq = solve(jnp.where(clear[..., None] > 0, rho, centre), params, options=options)
+    ok = eq.status == Status.CONVERGED
+    k = jnp.where(ok[..., None, None], stiffness.axis_stiffness(stiffness.compliance_at(eq, params), 1.0), FAILED)
+    w = clear
+    weights = jnp.broadcast_to(w[..., None, None], k.shape)
+    soft = jnp.vectorize(lambda v, c: soft_min(v, c, setup.tau), signature="(p,a,b),(p,a,b)->()")
+    log_s = jnp.where(jnp.sum(w, axis=-1) > 0, soft(jnp.log(k), weights), -jnp.inf)
+    failed = jnp.sum(~ok & (clear > 0), axis=-1)
+    return jnp.log(volume), log_s, failed, k, w
+
+
+def _objective(x, weight, setup: Setup):
+    """sum over rows of (1 - w) log V_h + w log S, and the rows' parts (for ``jax.value_and_grad``)."""
+    log_v, log_s, failed, _, _ = analyse(x, setup, FAST)
+    f = (1 - weight) * log_v + weight * log_s
+    return jnp.sum(jnp.where(jnp.isfinite(f), f, 0.0)), (f, log_v, log_s, failed)
+
+
+@jit(static_argnums=2)
+def _evaluate(x, weight, setup: Setup):
+    """Each row's weighted objective, its parts and its gradient (rows are independent, so the gradient of
+    the sum is the gradient of each row's objective)."""
+    (_, parts), grad = jax.value_and_grad(_objective, has_aux=True)(x, weight, setup)
+    return parts, grad
+
+
+@jit(static_argnums=1)
+def _analyse(x, setup: Setup):
+    return analyse(x, setup)
+
+
+# --- the front ------------------------------------------------------------------------------------
+
+
+def optimise(weights, starts, steps: int, setup: Setup, limits: Limits, *, step0: float = 0.05, progress=None):
+    """Every (weight, start) pair as one row, all advanced together by projected gradient ascent with a
+    step length per row: a trial x' = P(x + a g) (P the projection on the feasible set) is accepted when
+    it gains at least 1e-4 g . (x' - x) (Armijo along the projected path), and a grows by 1.5 after an
+    accepted trial and halves after a rejected one. One batched evaluation per step for all rows. Returns
+    the rows (weight index, start index), the final designs and each row's objective history."""
+    weights = np.asarray(weights, dtype=float)
+    starts = project(np.atleast_2d(starts), limits)
+    rows = list(itertools.product(range(len(weights)), range(len(starts))))
+    w = np.array([weights[i] for i, _ in rows])
+    x = np.array([starts[j] for _, j in rows])
+    (f, *_), grad = _evaluate(x, w, setup)
+    f, grad = np.array(f), np.array(grad)
+    a = np.full(len(rows), step0)
+    history = [f.copy()]
+    for _ in range(steps):
+        trial = project(x + a[:, None] * grad, limits)
+        (tf, *_), tg = _evaluate(trial, w, setup)
+        tf, tg = np.asarray(tf), np.asarray(tg)
+        gain = np.sum(grad * (trial - x), axis=1)
+        keep = np.isfinite(tf) & np.all(np.isfinite(tg), axis=1) & (tf >= f + 1e-4 * gain)
+        x[keep], f[keep], grad[keep] = trial[keep], tf[keep], tg[keep]
+        a = np.where(keep, 1.5 * a, 0.5 * a)
+        history.append(f.copy())
+        if progress is not None:
+            progress(1)
+    return rows, x, np.array(history)
+
+
+def optimality(x, grad, limits: Limits, tol: float = 1e-6) -> dict:
+    """First-order conditions of max f s.t. A x <= b at x: the active constraints (within ``tol``) and the
+    projected gradient, grad f minus its best non-negative combination of the active normals (KKT: zero at
+    an optimum); returned as a norm relative to |grad f| with the multipliers."""
+    names, A, b = constraints(limits)
+    active = [i for i in range(len(b)) if A[i] @ x >= b[i] - tol * max(1.0, abs(b[i]))]
+    best = (np.linalg.norm(grad), [], np.zeros(0))
+    for r in range(1, len(active) + 1):
+        for subset in itertools.combinations(active, r):
+            N = A[list(subset)].T
+            mu = np.linalg.lstsq(N, grad, rcond=None)[0]
+            if np.all(mu >= 0):
+                res = np.linalg.norm(grad - N @ mu)
+                if res < best[0]:
+                    best = (res, list(subset), mu)
+    return {
+        "active_constraints": [names[i] for i in active],
+        "projected_gradient": float(best[0] / max(np.linalg.norm(grad), 1e-300)),
+        "multipliers": {names[i]: float(m) for i, m in zip(best[1], best[2], strict=True)},
+    }
+
+
+def verify(x, setup: Setup, limits: Limits) -> list[dict]:
+    """Re-solve designs x (n, 5) from scratch without differentiation and the full solver options: V_h
+    with slices of 0.01, the whole workspace's volume, S (soft) and the hard minimum over the grid points
+    above the clearance, failed points, each constraint."""
+    fine = setup._replace(dz=0.01)
+    log_v, log_s, failed, k, w = (np.asarray(a) for a in _analyse(jnp.asarray(x), fine))
+    names, A, b = constraints(limits)
+    out = []
+    for i, xi in enumerate(x):
+        r = workspace.Range(*xi[2:])
+        cons = {
+            n: {"value": float(A[j] @ xi), "bound": float(b[j]), "satisfied": bool(A[j] @ xi <= b[j] + 1e-9)}
+            for j, n in enumerate(names)
+        }
+        out.append(
+            {
+                "usable_volume": float(np.exp(log_v[i])),
+                "volume": workspace.volume(r)["volume"],
+                "min_stiffness": float(np.exp(log_s[i])),
+                "min_stiffness_hard": float(k[i][w[i] > 0].min()) if np.any(w[i] > 0) else 0.0,
+                "failed_points": int(failed[i]),
+                "constraints": cons,
+                "constraints_satisfied": all(c["satisfied"] for c in cons.values()),
+            }
+        )
+    return out
+
+
+def non_dominated(points: np.ndarray) -> np.ndarray:
+    """Mask of the rows of points (n, 2) that no other row beats in both (maximised) columns."""
+    p = np.asarray(points)
+    better = np.all(p[None, :, :] >= p[:, None, :], axis=-1) & np.any(p[None, :, :] > p[:, None, :], axis=-1)
+    return ~np.any(better, axis=1)
+
+
+def default_weights(n: int = 12) -> np.ndarray:
+    """n weights w of log S spread over [0.05, 0.95]."""
+    return np.linspace(0.05, 0.95, n)
+
+
+def pareto(
+    weights=None,
+    starts=None,
+    *,
+    steps: int = 40,
+    setup: Setup = Setup(),
+    limits: Limits = Limits(),
+    progress=None,
+) -> dict:
+    """The front of usable workspace volume against the smallest stiffness over it (the module docstring):
+    every weight from every start in one batch, the best start kept per weight, each kept design verified by
+    a fresh solve, its first-order conditions checked, the starts compared (``starts_agree``: objectives
+    within 1e-3 and designs within 1e-2), and the non-dominated designs sorted by volume; the dictionary
+    behind ``tensejax design --objective pareto --json``."""
+    weights = default_weights() if weights is None else np.asarray(weights, dtype=float)
+    if weights.ndim != 1 or len(weights) < 1 or np.any((weights <= 0) | (weights >= 1)):
+        raise ValueError(f"weights must lie strictly between 0 and 1, got {weights}")
+    starts = STARTS if starts is None else np.atleast_2d(np.asarray(starts, dtype=float))
+    if starts.shape[1:] != (5,) or not np.all(np.isfinite(starts)):
+        raise ValueError(f"starts must be finite rows (K, K_base, L, rho_min, rho_max), got shape {starts.shape}")
+    t0 = time.perf_counter()
+    rows, x, history = optimise(weights, starts, steps, setup, limits, progress=progress)
+    w_rows = np.array([weights[i] for i, _ in rows])
+    (f, log_v, log_s, _), grad = _evaluate(x, w_rows, setup)
+    f, log_v, log_s, grad = (np.asarray(a) for a in (f, log_v, log_s, grad))
+    # which optima a fold holds: a step of 1e-3 up the gradient (projected) makes a usable point fold
+    probe = project(x + 1e-3 * grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-300), limits)
+    folds = np.asarray(_evaluate(probe, w_rows, setup)[0][3]) > 0
+    designs = []
+    for i, w in enumerate(weights):
+        mine = [r for r, (wi, _) in enumerate(rows) if wi == i]
+        best = max(mine, key=lambda r: f[r] if np.isfinite(f[r]) else -np.inf)
+        agree = all(
+            abs(f[r] - f[best]) <= 1e-3 * max(1.0, abs(f[best])) and np.allclose(x[r], x[best], rtol=1e-2, atol=1e-2)
+            for r in mine
+        )
+        designs.append(
+            {
+                "weight": float(w),
+                "variables": dict(zip(VARIABLES, x[best].tolist(), strict=True)),
+                "objectives": {
+                    "usable_volume": float(np.exp(log_v[best])),
+                    "min_stiffness": float(np.exp(log_s[best])),
+                },  # noqa: E501
+                "start": rows[best][1],
+                "starts_agree": bool(agree),
+                "starts": [{"start": rows[r][1], "objective": float(f[r]), "variables": x[r].tolist()} for r in mine],
+                "optimality": optimality(x[best], grad[best], limits) | {"fold_limit_active": bool(folds[best])},
+                "history": history[:, best].tolist(),
+            }
+        )
+    checks = verify(np.array([list(d["variables"].values()) for d in designs]), setup, limits)
+    for d, c in zip(designs, checks, strict=True):
+        d["verification"] = c
+    objs = np.array([[d["verification"]["usable_volume"], d["verification"]["min_stiffness"]] for d in designs])
+    keep = non_dominated(objs)
+    front = [d for d, k in zip(designs, keep, strict=True) if k]
+    front.sort(key=lambda d: d["verification"]["usable_volume"])
+    s_front = [d["verification"]["min_stiffness"] for d in front]
+    return {
+        "objective": "pareto",
+        "question": "Which cable lengths, springs and actuator ranges trade the usable workspace (the Cartesian "
+        f"workspace above z = {setup.clearance:g}) against the smallest stiffness over it under gravity (m g = "
+        f"{setup.m * setup.g:.3g}), within the spring budget, the stroke rho_max <= {limits.stroke:g} rho_min and "
+        f"rho in [{limits.rho_lo:g}, {limits.rho_hi:g}]?",
+        "variables": list(VARIABLES),
+        "setup": setup._asdict(),
+        "limits": limits._asdict(),
+        "designs": designs,
+        "front": front,
+        "non_dominated": len(front),
+        "front_monotone": bool(np.all(np.diff(s_front) < 0)),
+        "starts_disagree": [d["weight"] for d in designs if not d["starts_agree"]],
+        "all_verified": all(
+            d["verification"]["constraints_satisfied"] and d["verification"]["failed_points"] == 0 for d in front
+        ),  # fmt: skip
+        "seconds": time.perf_counter() - t0,
+    }
