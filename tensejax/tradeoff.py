@@ -13,10 +13,10 @@ singular boundary z = 0 (S1 = 0, Sec. 4.4), so the smallest stiffness over the w
 every design.
 
 Variables x = (K, K_base, L, rho_min, rho_max) with a linear feasible set A x <= b (:func:`constraints`).
-The Pareto front of (V_h, S) comes from a batch of weighted problems, maximise
-(1 - w) log V_h + w log S for weights w in (0, 1), each weight from several starts: every (weight, start)
-pair is one row of one batch, all rows advanced together by Adam and projected back on the feasible set
-(Dykstra's alternating projections, exact for an intersection of half-spaces).
+The Pareto front of (V_h, S) comes from a batch of weighted Chebyshev problems (:func:`scalarised`), one
+per weight w in (0, 1) and start: every (weight, start) pair is one row of one batch, all rows advanced
+together by projected gradient ascent (projection on the feasible set by Dykstra's alternating
+projections, exact for an intersection of half-spaces).
 """
 
 from __future__ import annotations
@@ -40,13 +40,16 @@ from .statics import solve
 
 VARIABLES = ("K", "K_base", "L", "rho_min", "rho_max")
 PAPER = np.array([1.0, SQRT3 / 3.0, Params().L, 1.5, 3.0])  # the paper's springs, cable length and range
-# Starts: the paper's design folds under gravity at 6 of the 27 points of its usable workspace, so the
-# defaults keep its springs and cable length with a shorter range, and a compact design with longer cables.
-STARTS = np.array([[1.0, SQRT3 / 3.0, Params().L, 1.25, 2.5], [1.0, SQRT3 / 3.0, 0.9, 1.2, 2.0]])
-# The optimiser's solves stop a point after 32 trips (folds, resolved to 1e-2 of the load): the points of
-# a feasible design converge in fewer than 10, a point that needs more is next to a fold. Verification
-# re-solves with design.OPTIONS.
-FAST = OPTIONS._replace(min_increment=1e-2, max_trips=32)
+# Starts spread over L and the spring split (the paper's design itself folds under gravity at 6 of the 15
+# grid points of its usable workspace): the paper's springs and L with a shorter range, a compact design with
+# longer cables, and soft base springs with short cables over the paper's range.
+STARTS = np.array(
+    [[1.0, SQRT3 / 3.0, Params().L, 1.25, 2.5], [1.0, SQRT3 / 3.0, 0.9, 1.2, 2.0], [1.35, 0.22, 0.5, 1.5, 3.0]]
+)
+# The optimiser's solves resolve a fold to 1e-2 of the gravity load (design.OPTIONS: 1e-4, ~220 trips
+# instead of ~120): whether the full load is reached is all the objective needs. Verification re-solves
+# with design.OPTIONS.
+FAST = OPTIONS._replace(min_increment=1e-2)
 # A point of the usable workspace whose equilibrium fails (it folds under gravity: the stiffness has gone
 # to zero on the way) counts with this stiffness: leaving it out would reward a design for failing there.
 FAILED = 1e-6
@@ -70,7 +73,8 @@ class Limits(NamedTuple):
 class Setup(NamedTuple):
     """How the objectives are evaluated: clearance h, grid points per side of the actuator range, soft-min
     temperature, width of the clearance weight's smooth step, slice spacing, gravity (m g = 0.02 K at the
-    paper's K)."""
+    paper's K), and the reference point (V_ref, S_ref) of the Chebyshev scalarisation (below every design
+    of interest)."""
 
     clearance: float = 1.0
     grid: int = 3
@@ -79,6 +83,8 @@ class Setup(NamedTuple):
     dz: float = 0.02
     m: float = 0.02 / 9.81
     g: float = 9.81
+    volume_ref: float = 0.1
+    stiffness_ref: float = 0.05
 
 
 def constraints(limits: Limits) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
@@ -159,10 +165,20 @@ def analyse(x, setup: Setup, options: Options = OPTIONS):
     return jnp.log(volume), log_s, failed, k, w
 
 
+def scalarised(log_v, log_s, weight, setup: Setup):
+    """The weighted Chebyshev objective of one row, a smooth minimum (temperature ``setup.tau``) of
+    (1 - w) (log V_h - log V_ref) and w (log S - log S_ref): its maximiser is the front's point on the ray
+    of direction (w, 1 - w) from the reference point, convex part of the front or not (a weighted sum
+    finds only the convex hull)."""
+    a = (1 - weight) * (log_v - np.log(setup.volume_ref))
+    b = weight * (log_s - np.log(setup.stiffness_ref))
+    return -setup.tau * jnp.logaddexp(-a / setup.tau, -b / setup.tau)
+
+
 def _objective(x, weight, setup: Setup):
-    """sum over rows of (1 - w) log V_h + w log S, and the rows' parts (for ``jax.value_and_grad``)."""
+    """The sum over rows of :func:`scalarised`, and the rows' parts (for ``jax.value_and_grad``)."""
     log_v, log_s, failed, _, _ = analyse(x, setup, FAST)
-    f = (1 - weight) * log_v + weight * log_s
+    f = scalarised(log_v, log_s, weight, setup)
     return jnp.sum(jnp.where(jnp.isfinite(f), f, 0.0)), (f, log_v, log_s, failed)
 
 
@@ -182,24 +198,20 @@ def _analyse(x, setup: Setup):
 # --- the front ------------------------------------------------------------------------------------
 
 
-def optimise(weights, starts, steps: int, setup: Setup, limits: Limits, *, step0: float = 0.05, progress=None):
-    """Every (weight, start) pair as one row, all advanced together by projected gradient ascent with a
-    step length per row: a trial x' = P(x + a g) (P the projection on the feasible set) is accepted when
-    it gains at least 1e-4 g . (x' - x) (Armijo along the projected path), and a grows by 1.5 after an
-    accepted trial and halves after a rejected one. One batched evaluation per step for all rows. Returns
-    the rows (weight index, start index), the final designs and each row's objective history."""
-    weights = np.asarray(weights, dtype=float)
-    starts = project(np.atleast_2d(starts), limits)
-    rows = list(itertools.product(range(len(weights)), range(len(starts))))
-    w = np.array([weights[i] for i, _ in rows])
-    x = np.array([starts[j] for _, j in rows])
-    (f, *_), grad = _evaluate(x, w, setup)
+def ascend(x, weight, steps: int, setup: Setup, limits: Limits, *, step0: float = 0.05, progress=None):
+    """Rows x (n, 5) with weights (n,), all advanced together by projected gradient ascent with a step
+    length per row: a trial x' = P(x + a g) (P the projection on the feasible set) is accepted when it
+    gains at least 1e-4 g . (x' - x) (Armijo along the projected path); a grows by 1.5 after an accepted
+    trial and halves after a rejected one. One batched evaluation per step. Returns the final rows, their
+    objectives and gradients, and each row's objective history."""
+    x = np.array(x, dtype=float)
+    (f, *_), grad = _evaluate(x, weight, setup)
     f, grad = np.array(f), np.array(grad)
-    a = np.full(len(rows), step0)
+    a = np.full(len(x), step0)
     history = [f.copy()]
     for _ in range(steps):
         trial = project(x + a[:, None] * grad, limits)
-        (tf, *_), tg = _evaluate(trial, w, setup)
+        (tf, *_), tg = _evaluate(trial, weight, setup)
         tf, tg = np.asarray(tf), np.asarray(tg)
         gain = np.sum(grad * (trial - x), axis=1)
         keep = np.isfinite(tf) & np.all(np.isfinite(tg), axis=1) & (tf >= f + 1e-4 * gain)
@@ -208,7 +220,30 @@ def optimise(weights, starts, steps: int, setup: Setup, limits: Limits, *, step0
         history.append(f.copy())
         if progress is not None:
             progress(1)
-    return rows, x, np.array(history)
+    return x, f, grad, np.array(history)
+
+
+def optimise(weights, starts, steps: int, setup: Setup, limits: Limits, *, progress=None):
+    """Every (weight, start) pair as one row of one batch: ``steps // 2`` steps of :func:`ascend`; then each
+    weight's worst row restarts from the best design any row has reached for that weight (the designs of
+    neighbouring weights help each other across folds that block a path), and the rest of the steps.
+    Returns the rows (weight index, start index; -1 for a restarted row), final designs, objectives,
+    gradients and each row's history."""
+    weights = np.asarray(weights, dtype=float)
+    starts = project(np.atleast_2d(starts), limits)
+    rows = list(itertools.product(range(len(weights)), range(len(starts))))
+    w = np.array([weights[i] for i, _ in rows])
+    x, f, _, first = ascend([starts[j] for _, j in rows], w, steps // 2, setup, limits, progress=progress)
+    # every design reached, under every weight (batches of the rows' shape: nothing new to compile)
+    f_all = np.stack([np.asarray(_evaluate(x, np.full(len(x), wi), setup)[0][0]) for wi in weights], axis=1)
+    f_all = np.where(np.isfinite(f_all), f_all, -np.inf)
+    for i in range(len(weights)):
+        mine = [r for r, (wi, _) in enumerate(rows) if wi == i]
+        worst, donor = min(mine, key=lambda r: f[r]), int(np.argmax(f_all[:, i]))
+        if f_all[donor, i] > f[worst] and donor not in mine:
+            x[worst], rows[worst] = x[donor], (i, -1)
+    x, f, grad, second = ascend(x, w, steps - steps // 2, setup, limits, progress=progress)
+    return rows, x, f, grad, np.concatenate([first, second[1:]])
 
 
 def optimality(x, grad, limits: Limits, tol: float = 1e-6) -> dict:
@@ -294,10 +329,10 @@ def pareto(
     if starts.shape[1:] != (5,) or not np.all(np.isfinite(starts)):
         raise ValueError(f"starts must be finite rows (K, K_base, L, rho_min, rho_max), got shape {starts.shape}")
     t0 = time.perf_counter()
-    rows, x, history = optimise(weights, starts, steps, setup, limits, progress=progress)
+    rows, x, f, grad, history = optimise(weights, starts, steps, setup, limits, progress=progress)
     w_rows = np.array([weights[i] for i, _ in rows])
-    (f, log_v, log_s, _), grad = _evaluate(x, w_rows, setup)
-    f, log_v, log_s, grad = (np.asarray(a) for a in (f, log_v, log_s, grad))
+    (_, log_v, log_s, _), _ = _evaluate(x, w_rows, setup)
+    log_v, log_s = np.asarray(log_v), np.asarray(log_s)
     # which optima a fold holds: a step of 1e-3 up the gradient (projected) makes a usable point fold
     probe = project(x + 1e-3 * grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-300), limits)
     folds = np.asarray(_evaluate(probe, w_rows, setup)[0][3]) > 0
@@ -329,8 +364,11 @@ def pareto(
         d["verification"] = c
     objs = np.array([[d["verification"]["usable_volume"], d["verification"]["min_stiffness"]] for d in designs])
     keep = non_dominated(objs)
-    front = [d for d, k in zip(designs, keep, strict=True) if k]
-    front.sort(key=lambda d: d["verification"]["usable_volume"])
+    front = []
+    for d, k in sorted(zip(designs, keep, strict=True), key=lambda p: p[0]["verification"]["usable_volume"]):
+        same = front and np.allclose(list(front[-1]["variables"].values()), list(d["variables"].values()), atol=1e-6)
+        if k and not same:  # weights that reach the same design count once
+            front.append(d)
     s_front = [d["verification"]["min_stiffness"] for d in front]
     return {
         "objective": "pareto",

@@ -16,8 +16,8 @@ PAPER = ws.Range()  # L = sqrt(2)/2, rho in [1.5, 3] (Fig. 9)
 
 
 def test_slice_sum_volume_agrees_with_monte_carlo():
-    # coarse for test time: dz = 0.05 changes the volume by < 0.05 % (against dz = 0.01 in the report); 2e6 samples give a standard error of ~0.13 %, so 0.5 % is
-    # about 4 standard errors.
+    # coarse for test time: dz = 0.05 changes the volume by < 0.05 % (against dz = 0.01 in the report);
+    # 2e6 samples give a standard error of ~0.13 %, so 0.5 % is about 4 standard errors.
     v = ws.volume(PAPER, dz=0.05)
     mc = ws.volume_monte_carlo(PAPER, n=2_000_000, chunk=500_000)
     assert abs(v["volume"] - mc["volume"]) / mc["volume"] < 0.005
