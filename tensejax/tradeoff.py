@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import stiffness, workspace
+from . import feasible, stiffness, workspace
 from .batch import jit
 from .continuation import Options
 from .design import OPTIONS, soft_min
@@ -87,34 +87,21 @@ class Setup(NamedTuple):
     stiffness_ref: float = 0.05
 
 
-def constraints(limits: Limits) -> tuple[tuple[str, ...], np.ndarray, np.ndarray]:
-    """Names, A and b of the feasible set A x <= b over x = (K, K_base, L, rho_min, rho_max)."""
-    rows = {
-        "total_spring_stiffness": ([3, 3, 0, 0, 0], limits.budget),
-        "K_min": ([-1, 0, 0, 0, 0], -limits.k_min),
-        "K_base_min": ([0, -1, 0, 0, 0], -limits.k_min),
-        "L_min": ([0, 0, -1, 0, 0], -limits.L_min),
-        "L_max": ([0, 0, 1, 0, 0], limits.L_max),
-        "rho_lo": ([0, 0, 0, -1, 0], -limits.rho_lo),
-        "rho_hi": ([0, 0, 0, 0, 1], limits.rho_hi),
-        "stroke": ([0, 0, 0, -limits.stroke, 1], 0.0),
-        "range_width": ([0, 0, 0, 1, -1], -limits.width),
-    }
-    return tuple(rows), np.array([a for a, _ in rows.values()], float), np.array([b for _, b in rows.values()])
-
-
-def project(x: np.ndarray, limits: Limits, iterations: int = 500) -> np.ndarray:
-    """Euclidean projection of each row of x (..., 5) on the feasible set (Dykstra's algorithm over its
-    half-spaces, which converges to the projection on their intersection)."""
-    _, A, b = constraints(limits)
-    x = np.array(x, dtype=float)
-    increments = np.zeros((len(b),) + x.shape)
-    for _ in range(iterations):
-        for i, (a, bi) in enumerate(zip(A, b, strict=True)):
-            y = x + increments[i]
-            x = y - np.maximum(y @ a - bi, 0.0)[..., None] * a / (a @ a)
-            increments[i] = y - x
-    return x
+def constraints(limits: Limits) -> feasible.Polytope:
+    """The feasible set A x <= b over x = (K, K_base, L, rho_min, rho_max)."""
+    return feasible.polytope(
+        {
+            "total_spring_stiffness": ([3, 3, 0, 0, 0], limits.budget),
+            "K_min": ([-1, 0, 0, 0, 0], -limits.k_min),
+            "K_base_min": ([0, -1, 0, 0, 0], -limits.k_min),
+            "L_min": ([0, 0, -1, 0, 0], -limits.L_min),
+            "L_max": ([0, 0, 1, 0, 0], limits.L_max),
+            "rho_lo": ([0, 0, 0, -1, 0], -limits.rho_lo),
+            "rho_hi": ([0, 0, 0, 0, 1], limits.rho_hi),
+            "stroke": ([0, 0, 0, -limits.stroke, 1], 0.0),
+            "range_width": ([0, 0, 0, 1, -1], -limits.width),
+        }
+    )
 
 
 # --- the two objectives ---------------------------------------------------------------------------
@@ -210,7 +197,7 @@ def ascend(x, weight, steps: int, setup: Setup, limits: Limits, *, step0: float 
     a = np.full(len(x), step0)
     history = [f.copy()]
     for _ in range(steps):
-        trial = project(x + a[:, None] * grad, limits)
+        trial = feasible.project(x + a[:, None] * grad, constraints(limits))
         (tf, *_), tg = _evaluate(trial, weight, setup)
         tf, tg = np.asarray(tf), np.asarray(tg)
         gain = np.sum(grad * (trial - x), axis=1)
@@ -230,7 +217,7 @@ def optimise(weights, starts, steps: int, setup: Setup, limits: Limits, *, progr
     Returns the rows (weight index, start index; -1 for a restarted row), final designs, objectives,
     gradients and each row's history."""
     weights = np.asarray(weights, dtype=float)
-    starts = project(np.atleast_2d(starts), limits)
+    starts = feasible.project(np.atleast_2d(starts), constraints(limits))
     rows = list(itertools.product(range(len(weights)), range(len(starts))))
     w = np.array([weights[i] for i, _ in rows])
     x, f, _, first = ascend([starts[j] for _, j in rows], w, steps // 2, setup, limits, progress=progress)
@@ -246,42 +233,16 @@ def optimise(weights, starts, steps: int, setup: Setup, limits: Limits, *, progr
     return rows, x, f, grad, np.concatenate([first, second[1:]])
 
 
-def optimality(x, grad, limits: Limits, tol: float = 1e-6) -> dict:
-    """First-order conditions of max f s.t. A x <= b at x: the active constraints (within ``tol``) and the
-    projected gradient, grad f minus its best non-negative combination of the active normals (KKT: zero at
-    an optimum); returned as a norm relative to |grad f| with the multipliers."""
-    names, A, b = constraints(limits)
-    active = [i for i in range(len(b)) if A[i] @ x >= b[i] - tol * max(1.0, abs(b[i]))]
-    best = (np.linalg.norm(grad), [], np.zeros(0))
-    for r in range(1, len(active) + 1):
-        for subset in itertools.combinations(active, r):
-            N = A[list(subset)].T
-            mu = np.linalg.lstsq(N, grad, rcond=None)[0]
-            if np.all(mu >= 0):
-                res = np.linalg.norm(grad - N @ mu)
-                if res < best[0]:
-                    best = (res, list(subset), mu)
-    return {
-        "active_constraints": [names[i] for i in active],
-        "projected_gradient": float(best[0] / max(np.linalg.norm(grad), 1e-300)),
-        "multipliers": {names[i]: float(m) for i, m in zip(best[1], best[2], strict=True)},
-    }
-
-
 def verify(x, setup: Setup, limits: Limits) -> list[dict]:
     """Re-solve designs x (n, 5) from scratch without differentiation and the full solver options: V_h
     with slices of 0.01, the whole workspace's volume, S (soft) and the hard minimum over the grid points
     above the clearance, failed points, each constraint."""
     fine = setup._replace(dz=0.01)
     log_v, log_s, failed, k, w = (np.asarray(a) for a in _analyse(jnp.asarray(x), fine))
-    names, A, b = constraints(limits)
     out = []
     for i, xi in enumerate(x):
         r = workspace.Range(*xi[2:])
-        cons = {
-            n: {"value": float(A[j] @ xi), "bound": float(b[j]), "satisfied": bool(A[j] @ xi <= b[j] + 1e-9)}
-            for j, n in enumerate(names)
-        }
+        cons = feasible.report(xi, constraints(limits))
         out.append(
             {
                 "usable_volume": float(np.exp(log_v[i])),
@@ -334,7 +295,9 @@ def pareto(
     (_, log_v, log_s, _), _ = _evaluate(x, w_rows, setup)
     log_v, log_s = np.asarray(log_v), np.asarray(log_s)
     # which optima a fold holds: a step of 1e-3 up the gradient (projected) makes a usable point fold
-    probe = project(x + 1e-3 * grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-300), limits)
+    probe = feasible.project(
+        x + 1e-3 * grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-300), constraints(limits)
+    )
     folds = np.asarray(_evaluate(probe, w_rows, setup)[0][3]) > 0
     designs = []
     for i, w in enumerate(weights):
@@ -355,7 +318,8 @@ def pareto(
                 "start": rows[best][1],
                 "starts_agree": bool(agree),
                 "starts": [{"start": rows[r][1], "objective": float(f[r]), "variables": x[r].tolist()} for r in mine],
-                "optimality": optimality(x[best], grad[best], limits) | {"fold_limit_active": bool(folds[best])},
+                "optimality": feasible.optimality(x[best], grad[best], constraints(limits))
+                | {"fold_limit_active": bool(folds[best])},
                 "history": history[:, best].tolist(),
             }
         )

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from tensejax import tradeoff
+from tensejax import feasible, tradeoff
 from tensejax import workspace as ws
 from tensejax.cli import run
 
@@ -43,7 +43,7 @@ def test_projection_is_the_nearest_feasible_point():
     _, A, b = tradeoff.constraints(limits)
     rng = np.random.default_rng(0)
     x = rng.uniform([0.0, 0.0, 0.3, 0.3, 1.0], [3.0, 1.0, 1.2, 2.5, 4.0], (6, 5))
-    p = tradeoff.project(x, limits)
+    p = feasible.project(x, tradeoff.constraints(limits))
     for xi, pi in zip(x, p, strict=True):
         ref = scipy.optimize.minimize(
             lambda y, xi=xi: np.sum((y - xi) ** 2),
@@ -59,10 +59,10 @@ def test_projection_is_the_nearest_feasible_point():
 def test_first_order_check_and_pareto_filter():
     limits = tradeoff.Limits()
     corner = np.array([1.3, 0.2 + limits.budget / 3 - 1.5, 0.5, 1.5, 3.0])  # budget, L_min, rho_hi, stroke active
-    inside = tradeoff.optimality(corner, np.array([1.0, 1.0, -1.0, 0.0, 0.5]), limits)
+    inside = feasible.optimality(corner, np.array([1.0, 1.0, -1.0, 0.0, 0.5]), tradeoff.constraints(limits))
     assert {"total_spring_stiffness", "L_min", "rho_hi"} <= set(inside["active_constraints"])
     assert inside["projected_gradient"] < 1e-12  # the gradient lies in the cone of the active normals
-    outward = tradeoff.optimality(corner, np.array([0.0, 0.0, 1.0, 0.0, 0.0]), limits)  # L could grow
+    outward = feasible.optimality(corner, np.array([0.0, 0.0, 1.0, 0.0, 0.0]), tradeoff.constraints(limits))
     assert outward["projected_gradient"] == pytest.approx(1.0)
     pts = np.array([[1.0, 5.0], [2.0, 4.0], [1.5, 3.0], [3.0, 1.0], [3.0, 0.5]])
     np.testing.assert_array_equal(tradeoff.non_dominated(pts), [True, True, False, True, False])
@@ -77,7 +77,9 @@ def front():
 
 def test_objective_gradient_matches_central_differences(front):
     setup, _ = front
-    x = tradeoff.project(np.tile(tradeoff.STARTS, (2, 1)), tradeoff.Limits())  # 6 rows, like the fixture's
+    x = feasible.project(
+        np.tile(tradeoff.STARTS, (2, 1)), tradeoff.constraints(tradeoff.Limits())
+    )  # 6 rows, like the fixture's
     # off the slice heights: with a slice exactly at z = rho_min (1.25 here) the slice sum has a kink there
     # (an inner circle of radius 0 appears), where neither derivative is the one-sided difference quotient
     x[:, 3] += 0.0037
