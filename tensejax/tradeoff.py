@@ -236,9 +236,13 @@ def optimise(weights, starts, steps: int, setup: Setup, limits: Limits, *, progr
 def verify(x, setup: Setup, limits: Limits) -> list[dict]:
     """Re-solve designs x (n, 5) from scratch without differentiation and the full solver options: V_h
     with slices of 0.01, the whole workspace's volume, S (soft) and the hard minimum over the grid points
-    above the clearance, failed points, each constraint."""
+    above the clearance, failed points, each constraint; and S and the failed points on the refined grid
+    of 2 n - 1 points per side (the old points and the midpoints between them), where folds between the
+    optimiser's grid points show (an optimum often lies against one)."""
     fine = setup._replace(dz=0.01)
     log_v, log_s, failed, k, w = (np.asarray(a) for a in _analyse(jnp.asarray(x), fine))
+    refined = fine._replace(grid=2 * setup.grid - 1)
+    _, log_s_refined, failed_refined, _, _ = (np.asarray(a) for a in _analyse(jnp.asarray(x), refined))
     out = []
     for i, xi in enumerate(x):
         r = workspace.Range(*xi[2:])
@@ -250,6 +254,11 @@ def verify(x, setup: Setup, limits: Limits) -> list[dict]:
                 "min_stiffness": float(np.exp(log_s[i])),
                 "min_stiffness_hard": float(k[i][w[i] > 0].min()) if np.any(w[i] > 0) else 0.0,
                 "failed_points": int(failed[i]),
+                "refined_grid": {
+                    "grid": refined.grid,
+                    "min_stiffness": float(np.exp(log_s_refined[i])),
+                    "failed_points": int(failed_refined[i]),
+                },
                 "constraints": cons,
                 "constraints_satisfied": all(c["satisfied"] for c in cons.values()),
             }
@@ -348,6 +357,7 @@ def pareto(
         "non_dominated": len(front),
         "front_monotone": bool(np.all(np.diff(s_front) < 0)),
         "starts_disagree": [d["weight"] for d in designs if not d["starts_agree"]],
+        "fold_between_grid_points": [d["weight"] for d in front if d["verification"]["refined_grid"]["failed_points"]],
         "all_verified": all(
             d["verification"]["constraints_satisfied"] and d["verification"]["failed_points"] == 0 for d in front
         ),  # fmt: skip

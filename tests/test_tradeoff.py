@@ -101,6 +101,7 @@ def test_front_designs_are_verified_non_dominated_and_monotone(front):
     for d in result["designs"]:
         v = d["verification"]
         assert v["constraints_satisfied"] and v["failed_points"] == 0
+        assert v["refined_grid"]["grid"] == 3  # 2 n - 1: the optimiser's points and the midpoints
         # the fresh solve (full options, slices of 0.01) reproduces what the optimiser saw
         assert v["min_stiffness"] == pytest.approx(d["objectives"]["min_stiffness"], rel=1e-8)
         assert v["usable_volume"] == pytest.approx(d["objectives"]["usable_volume"], rel=1e-3)

@@ -71,6 +71,9 @@ def _pareto(args) -> int:
             held = o["active_constraints"] + (["fold under gravity"] if o["fold_limit_active"] else [])
             print(f"{c['usable_volume']:8.3f} {c['min_stiffness']:9.4f} {v['K']:6.3f} {v['K_base']:6.3f} {v['L']:6.3f} "
                   f"{v['rho_min']:7.3f} {v['rho_max']:7.3f}  {', '.join(held) or 'none'}")  # fmt: skip
+        if result["fold_between_grid_points"]:
+            print(f"{len(result['fold_between_grid_points'])} design(s) fold at a point of the refined grid "
+                  "(between the optimiser's grid points): see --json, verification.refined_grid")  # fmt: skip
         if result["starts_disagree"]:
             print(f"the starts reached different designs for {len(result['starts_disagree'])} weight(s): see --json")
     return 0 if result["all_verified"] and result["non_dominated"] else EXIT_NO_EQUILIBRIUM
