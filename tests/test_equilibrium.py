@@ -93,7 +93,9 @@ def unloaded():
     rho = rng.uniform(1.5, 3.0, (4 * N, 3))
     rho = rho[np.asarray(jax.vmap(closed.S1, (0, None))(rho, L)) > 0][:N]
     assert len(rho) == N
-    return rho, tj.solve(rho, tj.Params(K=K, L=L))
+    # by the paper's actuator-path continuation from psi_0 = (2, 2, 2) (Sec. 3.1), not from the closed form
+    # the checks below compare with: they would pass even if Newton never moved
+    return rho, tj.solve(rho, tj.Params(K=K, L=L), start=[2.0, 2.0, 2.0])
 
 
 @pytest.fixture(scope="module")
