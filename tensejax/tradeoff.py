@@ -73,8 +73,9 @@ class Limits(NamedTuple):
 class Setup(NamedTuple):
     """How the objectives are evaluated: clearance h, grid points per side of the actuator range, soft-min
     temperature, width of the clearance weight's smooth step, slice spacing, gravity (m g = 0.02 K at the
-    paper's K), and the reference point (V_ref, S_ref) of the Chebyshev scalarisation (below every design
-    of interest)."""
+    paper's K), the reference point (V_ref, S_ref) of the Chebyshev scalarisation (below every design
+    of interest), and the height up to which the slices are summed (above every design's workspace:
+    :func:`pareto` raises it to the limits' rho_hi + 1 where needed)."""
 
     clearance: float = 1.0
     grid: int = 3
@@ -85,6 +86,7 @@ class Setup(NamedTuple):
     g: float = 9.81
     volume_ref: float = 0.1
     stiffness_ref: float = 0.05
+    z_top: float = 4.0
 
 
 def constraints(limits: Limits) -> feasible.Polytope:
@@ -132,7 +134,7 @@ def analyse(x, setup: Setup, options: Options = OPTIONS):
     """(log V_h, log S, failed points, stiffness (..., n^3, 3, 3), weights (..., n^3)) of designs x (..., 5).
     A failed equilibrium above the clearance counts with the stiffness ``FAILED`` (and is counted); a
     design without a point above the clearance has log S = -inf."""
-    z_to = float(np.ceil((Limits().rho_hi + 1.0) / setup.dz) * setup.dz)
+    z_to = float(np.ceil(setup.z_top / setup.dz) * setup.dz)
     vol = lambda v: workspace.volume_above(workspace.Range(v[2], v[3], v[4]), setup.clearance, dz=setup.dz, z_to=z_to)
     volume = jnp.vectorize(vol, signature="(5)->()")(x)
     rho = range_grid(x, setup.grid)
@@ -292,6 +294,7 @@ def pareto(
     a fresh solve, its first-order conditions checked, the starts compared (``starts_agree``: objectives
     within 1e-3 and designs within 1e-2), and the non-dominated designs sorted by volume; the dictionary
     behind ``tensejax design --objective pareto --json``."""
+    setup = setup._replace(z_top=max(setup.z_top, limits.rho_hi + 1.0))
     weights = default_weights() if weights is None else np.asarray(weights, dtype=float)
     if weights.ndim != 1 or len(weights) < 1 or np.any((weights <= 0) | (weights >= 1)):
         raise ValueError(f"weights must lie strictly between 0 and 1, got {weights}")

@@ -1,65 +1,18 @@
-"""The paper-versus-tensejax report: one row per claim of the paper, each computed by the run that
-writes it, and the figures of ``tensejax reproduce``.
-
-Each section returns its rows and the names of the figures it wrote. A row is a dict: ``claim``,
-``where`` (section / equation / figure), ``paper`` (the paper's value), ``tensejax`` (ours),
-``verdict`` (``agreed`` or ``differs``) and ``note`` (how it was computed, why it differs).
-"""
+"""The report's sections on the paper's own claims: the closed forms (Secs. 4.1-4.2, 4.7), the allowable
+forces (Sec. 3.3), the stiffness (Sec. 3.4), the workspace and its stability (Secs. 4.5-4.6, 4.8)."""
 
 from __future__ import annotations
-
-import json
-import math
-import os
-import time
-from collections.abc import Callable
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import closed, statics
-from .mechanisms.pups3 import SQRT3, Params
-
-
-class Context(NamedTuple):
-    """What every row and figure shares: the paper's parameters, an output folder, a sample of
-    actuator inputs inside the workspace and their unloaded equilibria."""
-
-    params: Params
-    out: str
-    rho: np.ndarray
-    eq: object
-
-
-def context(out: str, n_sample: int = 1000, seed: int = 0) -> Context:
-    params = Params()
-    rng = np.random.default_rng(seed)
-    rho = rng.uniform(1.5, 3.0, (4 * n_sample, 3))
-    inside = np.asarray(jax.vmap(closed.S1, (0, None))(jnp.asarray(rho), params.L)) > 0
-    rho = rho[inside][:n_sample]
-    # reached by the paper's actuator-path continuation from psi_0 = [2, 2, 2] (Sec. 3.1), so the
-    # numerical equilibria are not seeded with the closed form they are compared with
-    return Context(params, out, rho, statics.solve(rho, params, start=np.full(3, 2.0)))
-
-
-def row(claim, where, paper, ours, agreed: bool, note: str) -> dict:
-    return {
-        "claim": claim,
-        "where": where,
-        "paper": paper,
-        "tensejax": ours,
-        "verdict": "agreed" if agreed else "differs",
-        "note": note,
-    }
-
-
-def _fmt(v) -> str:
-    """A table cell: numbers to 6 significant digits, pipes escaped for Markdown."""
-    text = f"{v:.6g}" if isinstance(v, float) else str(v)
-    return text.replace("|", "\\|")
-
+from .. import closed, loads, plot, statics
+from .. import stability as st
+from .. import stiffness as sf
+from .. import workspace as ws
+from ..mechanisms.pups3 import SQRT3
+from .context import Context, row, save
 
 # --- Sec. 4.1-4.2 and 4.7: the closed forms against the numerical equilibria ------------------------
 
@@ -166,8 +119,6 @@ def _row_singular_determinants(ctx: Context) -> dict:
 def section_forces(ctx: Context) -> tuple[list[dict], list[str]]:
     """Fig. 5 under both criteria: the symmetry claim, the larger resistance to extension, and the
     ~3.3 K that the paper says can be sustained straight down at psi = [2, 2, 2]."""
-    from . import loads, plot
-
     rho = (2.0, 2.0, 2.0)
     exact = loads.allowable_forces(rho, ctx.params, n_v1=36, n_v2=18, criterion="exact")
     paper = loads.allowable_forces(rho, ctx.params, n_v1=36, n_v2=18, criterion="paper")
@@ -214,8 +165,8 @@ def section_forces(ctx: Context) -> tuple[list[dict], list[str]]:
             "`tensejax forces --direction 0 -1.5707963 --criterion paper|exact`",
         ),
     ]
-    names = _save(plot.fig5_allowable_forces(exact), ctx, "fig5")
-    names += _save(plot.allowable_forces_criteria(exact, paper), ctx, "forces_criteria")
+    names = save(plot.fig5_allowable_forces(exact), ctx, "fig5")
+    names += save(plot.allowable_forces_criteria(exact, paper), ctx, "forces_criteria")
     return rows, names
 
 
@@ -225,9 +176,6 @@ def section_forces(ctx: Context) -> tuple[list[dict], list[str]]:
 def section_workspace(ctx: Context) -> tuple[list[dict], list[str]]:
     """The ~70 cubic units of Sec. 4.6 against the slice sum and a Monte Carlo check; Figs. 8 and 9 and
     the loaded workspace beside the unloaded one."""
-    from . import plot
-    from . import workspace as ws
-
     r = _range(ctx)
     v, mc = ws.volume(r, dz=0.01), ws.volume_monte_carlo(r)
     wide = ws.volume(r._replace(rho_max=4.0), dz=0.01)["volume"]
@@ -247,19 +195,16 @@ def section_workspace(ctx: Context) -> tuple[list[dict], list[str]]:
             f"--json`.",
         )
     ]
-    names = _save(plot.fig8_actuator_workspace(r.L), ctx, "fig8")
-    names += _save(plot.fig9_cartesian_slices(ws.figure_slices(r, v["z_range"]), r, v["volume"]), ctx, "fig9")
+    names = save(plot.fig8_actuator_workspace(r.L), ctx, "fig8")
+    names += save(plot.fig9_cartesian_slices(ws.figure_slices(r, v["z_range"]), r, v["volume"]), ctx, "fig9")
     loaded = ws.loaded_workspace(r, ctx.params._replace(m=0.02 / ctx.params.g), spacing=0.3)
-    names += _save(plot.loaded_vs_unloaded(loaded, title="gravity m g = 0.02 K"), ctx, "loaded_workspace")
+    names += save(plot.loaded_vs_unloaded(loaded, title="gravity m g = 0.02 K"), ctx, "loaded_workspace")
     return rows, names
 
 
 def section_stability(ctx: Context) -> tuple[list[dict], list[str]]:
     """Eq. 65 (signs of N_1..N_11 at rho = 2), Eqs. 48-53 against the numerical Hessian (Eqs. 41-46) and
     the stability map over the actuator workspace."""
-    from . import plot
-    from . import stability as st
-
     rho = jnp.full(3, 2.0)
     signs = tuple(int(v) for v in np.asarray(st.sign_table(rho, ctx.params.L)))
     minors = np.asarray(st.leading_minors(st.minimal_hessian(rho, ctx.params.K, ctx.params.L)))
@@ -296,7 +241,7 @@ def section_stability(ctx: Context) -> tuple[list[dict], list[str]]:
             "only on S1 = 0 (figure stability_map)",
         ),
     ]
-    return rows, _save(plot.stability_map(smap), ctx, "stability_map")
+    return rows, save(plot.stability_map(smap), ctx, "stability_map")
 
 
 # --- Sec. 3.4: stiffness ------------------------------------------------------------------------
@@ -304,7 +249,6 @@ def section_stability(ctx: Context) -> tuple[list[dict], list[str]]:
 
 def section_stiffness(ctx: Context) -> tuple[list[dict], list[str]]:
     """Fig. 6 maps at z = 2 (exact, 81 x 81) and, on a 31 x 31 grid, exact against the paper's FD method."""
-    from . import stiffness as sf
 
     fine = sf.stiffness_map(z=2.0, n=81, params=ctx.params)
     coarse = sf.stiffness_map(z=2.0, n=31, params=ctx.params)
@@ -314,8 +258,6 @@ def section_stiffness(ctx: Context) -> tuple[list[dict], list[str]]:
 
 def rows_stiffness(ctx: Context, fine, coarse, fd) -> list[dict]:
     """Fig. 6 maxima, infinite z-stiffness where A1C1 is vertical, e_max nearly parallel to A1C1 (Fig. 7)."""
-    from . import stiffness as sf
-
     summ = sf.map_summary(fine)
     kx, ky, kz = (summ[f"K_C1{a}"] for a in "xyz")
     vert = np.asarray(sf.vertical_actuator_xy(1, ctx.params.L))
@@ -375,150 +317,15 @@ def rows_stiffness(ctx: Context, fine, coarse, fd) -> list[dict]:
 
 def figures_stiffness(ctx: Context, fine, coarse, fd) -> list[str]:
     """Fig. 6, Fig. 7 at both configurations the paper names, and the FD error map."""
-    from . import plot
-    from . import stiffness as sf
-
-    names = _save(plot.fig6_stiffness_maps(fine), ctx, "fig6")
-    names += _save(plot.stiffness_error_map(coarse, fd), ctx, "stiffness_error")
+    names = save(plot.fig6_stiffness_maps(fine), ctx, "fig6")
+    names += save(plot.stiffness_error_map(coarse, fd), ctx, "stiffness_error")
     for name, rho in (
         ("fig7_psi222", jnp.full(3, 2.0)),
         ("fig7_x002", closed.inverse(jnp.asarray(closed.HOME), ctx.params.L)),
     ):
-        names += _save(plot.fig7_stiffness_sphere(sf.sphere_stiffness(rho, 1, 32, ctx.params)), ctx, name)
+        names += save(plot.fig7_stiffness_sphere(sf.sphere_stiffness(rho, 1, 32, ctx.params)), ctx, name)
     return names
 
 
-# --- beyond the paper: its open questions (conclusion) -------------------------------------------
-
-
-def section_beyond_the_paper(ctx: Context) -> tuple[list[dict], list[str]]:
-    """The conclusion's open questions: allowable loads across a workspace slice (7 x 7 poses at z = 2,
-    12 x 6 directions) and small vibrations about the equilibrium at rho = [2, 2, 2]."""
-    from . import loads, plot, vibrations
-
-    fmap = loads.force_map(2.0, 7, ctx.params, n_v1=12, n_v2=6)
-    centre = loads.allowable_forces(fmap.rho[3, 3], ctx.params, v1=[0.0], v2=[-np.pi / 2])
-    gap = abs(float(centre.max_force[0, 0]) - float(fmap.payload[3, 3]))
-    inside = fmap.inside
-    iy, ix = np.unravel_index(np.nanargmax(fmap.payload), fmap.payload.shape)
-    mass = ctx.params._replace(m=0.1, g=0.0)
-    sym = vibrations.modes(np.full(3, 2.0), mass)
-    f = np.asarray(sym.frequencies_hz)
-    pairs = int(np.sum(np.diff(f) / f[1:] < 1e-8))
-    rows = [
-        row(
-            "Allowable loads across the workspace",
-            "Sec. 5 (open question)",
-            "not computed ('a more complete analysis spanning the workspace would be required')",
-            f"z = 2, {int(inside.sum())}/{inside.size} poses inside: payload straight down "
-            f"{np.nanmin(fmap.payload):.3f} to {fmap.payload[iy, ix]:.3f} K (max at x = {fmap.x[ix]:.2f}, "
-            f"y = {fmap.y[iy]:.2f}); weakest direction {np.nanmin(fmap.weakest):.3f} to "
-            f"{np.nanmax(fmap.weakest):.3f} K",
-            gap <= fmap.forces.resolution,
-            "inverse statics at every pose, then one batched bracketing of every pose times 12 x 6 directions plus "
-            f"straight down (exact criterion); at the centre pose the map equals a solve of that pose alone "
-            f"(difference {gap:.1e} K). `tensejax forces --map --z 2`",
-        ),
-        row(
-            "Vibrations about the equilibrium configurations",
-            "Sec. 5 (open question)",
-            "not computed ('instantaneous mobility leads to vibrations')",
-            "rho = [2, 2, 2], m = 0.1 per rod, Lp = 1, K = 1, no gravity: " + ", ".join(f"{v:.4f}" for v in f) + " Hz",
-            pairs == 2,
-            f"Z^T H Z v = omega^2 Z^T M Z v on the cables' tangent space; {pairs} degenerate pairs, as the 120 deg "
-            "symmetry requires (tests: SciPy eigh on matrices assembled by finite differences, the period of an "
-            "integrated oscillation, sqrt(K/m) scaling). `tensejax modes --rho 2 2 2 --m 0.1 --g 0`",
-        ),
-    ]
-    names = _save(plot.force_map(fmap), ctx, "force_map")
-    names += _save(plot.mode_shapes(sym, ctx.params.L), ctx, "mode_shapes")
-    return rows, names
-
-
 def _range(ctx: Context):
-    from . import workspace as ws
-
     return ws.Range(L=ctx.params.L)
-
-
-def _save(fig, ctx: Context, name: str) -> list[str]:
-    """Write ``fig`` as ``name``.png and ``name``.pdf into the output folder."""
-    from . import plot
-
-    fig.savefig(os.path.join(ctx.out, f"{name}.png"), dpi=130, bbox_inches="tight")
-    plot.save(fig, os.path.join(ctx.out, f"{name}.pdf"))
-    return [f"{name}.png", f"{name}.pdf"]
-
-
-SECTIONS: list[Callable[[Context], tuple[list[dict], list[str]]]] = [
-    section_closed_forms,
-    section_forces,
-    section_stiffness,
-    section_workspace,
-    section_stability,
-    section_beyond_the_paper,
-]
-
-
-def reproduce(out: str, progress=None) -> dict:
-    """Run every row and figure of the report into ``out``; return ``{"rows", "figures", "meta"}``."""
-    import datetime
-    import platform
-
-    os.makedirs(out, exist_ok=True)
-    start = time.perf_counter()
-    ctx = context(out)
-    seconds = {"context": time.perf_counter() - start}
-    rows, figures = [], []
-    for section in SECTIONS:
-        start = time.perf_counter()
-        r, f = section(ctx)
-        seconds[section.__name__.removeprefix("section_")] = time.perf_counter() - start
-        rows += r
-        figures += f
-        if progress is not None:
-            progress.update(1)
-    meta = {
-        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, {jax.devices()[0].platform}",
-        "jax": jax.__version__,
-        "seconds": {k: round(v, 1) for k, v in seconds.items()},
-    }
-    write_report(rows, figures, out, meta)
-    return {"rows": rows, "figures": figures, "meta": meta}
-
-
-def write_report(rows: list[dict], figures: list[str], out: str, meta: dict) -> None:
-    """``report.md`` (a table, then the notes) and ``report.json`` in ``out``."""
-    with open(os.path.join(out, "report.json"), "w") as f:
-        json.dump({"meta": meta, "rows": rows, "figures": figures}, f, indent=2, default=_json_default)
-    lines = [
-        "# tensejax versus Arsenault & Gosselin, 3-PUPS",
-        "",
-        f"Computed by `tensejax reproduce` ({meta['date']}, {meta['machine']}, jax {meta['jax']}); "
-        "every number below was computed by this run. Seconds per section: "
-        + ", ".join(f"{k} {v:g}" for k, v in meta["seconds"].items())
-        + ".",
-        "",
-        "| # | claim | where | paper | tensejax | verdict |",
-        "|---|---|---|---|---|---|",
-    ]
-    for i, r in enumerate(rows, 1):
-        lines.append(
-            f"| {i} | {r['claim']} | {r['where']} | {_fmt(r['paper'])} | {_fmt(r['tensejax'])} | {r['verdict']} |"
-        )
-    lines += ["", "## Notes", ""]
-    lines += [f"{i}. **{r['claim']}** ({r['where']}): {r['note']}" for i, r in enumerate(rows, 1)]
-    lines += ["", "## Figures", ""] + [f"- `{name}`" for name in figures]
-    with open(os.path.join(out, "report.md"), "w") as f:
-        f.write("\n".join(lines) + "\n")
-
-
-def _json_default(v):
-    if isinstance(v, (np.floating, np.integer)):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    raise TypeError(type(v))
