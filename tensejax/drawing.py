@@ -5,14 +5,20 @@ equilibrium, members coloured by their force. Re-exported by :mod:`tensejax.plot
 from __future__ import annotations
 
 import sys
+import textwrap
 
 import matplotlib
+import numpy as np
 
 # Scripts and the CLI stay headless (Agg); inside a Jupyter kernel the kernel's backend (inline) is kept,
 # or the notebooks' figures would never be displayed.
 if "ipykernel" not in sys.modules:
     matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+
+from .mechanisms.nodal import support_basis
+from .mechanisms.pups3 import base_nodes, tripod_apex
+from .solution import Status
 
 
 def mechanism_3d(equilibrium, *, params, tripod: bool = True, ax=None, title: str | None = None):
@@ -23,12 +29,8 @@ def mechanism_3d(equilibrium, *, params, tripod: bool = True, ax=None, title: st
     A_iA_{i+1} and transversal springs A_{i+1}C_i (thin, Eq. 12) and, with ``tripod``, the tripod of struts
     of length ``params.L`` and its apex T (Sec. 3.3). ``ax``: a 3D axes to draw into. Every line carries a
     ``gid`` ("cable 1", "leg 2", "nodes C", ...)."""
-    import numpy as np
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
-
-    from .mechanisms.pups3 import base_nodes, tripod_apex
-    from .solution import Status
 
     a, c = np.asarray(equilibrium.nodes["A"], dtype=float), np.asarray(equilibrium.nodes["C"], dtype=float)
     if a.shape != (3, 3):
@@ -96,16 +98,11 @@ def structure_3d(structure, equilibrium=None, *, names: bool = False, ax=None, t
     filled triangle; line: a short black segment along its direction; plane: a small grey square in the
     plane), node names with ``names``. ``ax``: a 3D axes to draw into. Every artist carries a ``gid``: the
     member's name, ``"fixed NODE"``, ``"line NODE"``, ``"plane NODE"``, ``"nodes"``."""
-    import textwrap
 
-    import numpy as np
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
     from matplotlib.lines import Line2D
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
-    from .mechanisms.nodal import support_basis
-    from .solution import Status
 
     s = getattr(structure, "structure", structure)
     x = np.asarray(s.positions if equilibrium is None else equilibrium.nodes, dtype=float)

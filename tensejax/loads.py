@@ -24,7 +24,8 @@ from .batch import DEFAULT_CHUNK
 from .continuation import Options
 from .mechanisms.pups3 import Params, warm_start
 from .solution import Status
-from .statics import solve, validate_params
+from .statics import inverse, solve, validate_params
+from .workspace import Range, slice_grid
 
 #: why the magnitude could not grow further, per :class:`~tensejax.solution.Status`
 REASONS = {
@@ -263,9 +264,6 @@ def pose_slice(
     height z, ``POSE_CHUNK`` poses per call (one compiled shape whatever n). Default extent: the
     half-width of the square about the Z axis that holds the unloaded slice (Sec. 4.6,
     :func:`~tensejax.workspace.slice_grid`)."""
-    from .solution import Status as S
-    from .statics import inverse
-    from .workspace import Range, slice_grid
 
     if not (math.isfinite(z) and z > 0 and 0 < rho_min < rho_max and n >= 1):
         raise ValueError(f"need z > 0, 0 < rho_min < rho_max and n >= 1, got z={z}, rho=[{rho_min}, {rho_max}], n={n}")
@@ -285,7 +283,7 @@ def pose_slice(
     ]
     e = jax.tree.map(lambda *a: np.concatenate(a)[: n * n].reshape((n, n) + a[0].shape[1:]), *parts)
     rho = np.asarray(e.rho)
-    ok = (np.asarray(e.status) == S.CONVERGED) & np.all((rho >= rho_min) & (rho <= rho_max), axis=-1)
+    ok = (np.asarray(e.status) == Status.CONVERGED) & np.all((rho >= rho_min) & (rho <= rho_max), axis=-1)
     ok &= in_workspace(np.where(ok[..., None], rho, 2.0).reshape(-1, 3), params).reshape(ok.shape)
     return PoseSlice(xs, xs, float(z), e, ok)
 

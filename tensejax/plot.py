@@ -7,8 +7,14 @@ labels its axes with units and states the normalisation (forces and stiffness di
 
 from __future__ import annotations
 
+import matplotlib.lines as mlines
+import numpy as np
+
 # pyplot with the backend that tensejax.drawing picks (headless outside a Jupyter kernel)
 from .drawing import mechanism_3d, plt, structure_3d  # noqa: F401  (mechanism_3d, structure_3d: this module's API)
+from .mechanisms.pups3 import SQRT3, Params
+from .vibrations import mode_nodes
+from .workspace import singular_vertices
 
 
 def save(fig, path) -> None:
@@ -23,7 +29,6 @@ def save(fig, path) -> None:
 def fig6_stiffness_maps(smap, *, log: bool = True):
     """Fig. 6: K_{Ci,x}, K_{Ci,y}, K_{Ci,z} (normalised by K) over the slice z of a
     :class:`tensejax.stiffness.StiffnessMap`; masked points left blank, each maximum marked."""
-    import numpy as np
     from matplotlib.colors import LogNorm
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.4), constrained_layout=True)
@@ -44,7 +49,6 @@ def fig6_stiffness_maps(smap, *, log: bool = True):
 def fig7_stiffness_sphere(sphere, *, title: str | None = None):
     """Fig. 7: the radial surface k(d) d around node C_i (k normalised by K) of a
     :class:`tensejax.stiffness.Sphere`, with e_max, e_int, e_min and the actuator line A_iC_i."""
-    import numpy as np
 
     d, k = np.asarray(sphere.directions), np.asarray(sphere.stiffness)
     r = k[..., None] * d
@@ -71,7 +75,6 @@ def fig7_stiffness_sphere(sphere, *, title: str | None = None):
 def stiffness_error_map(exact, fd):
     """Relative error |K_fd / K_exact - 1| of the paper's finite differences over a slice, per axis
     (two :class:`tensejax.stiffness.StiffnessMap` of the same grid), on a log colour scale."""
-    import numpy as np
     from matplotlib.colors import LogNorm
 
     err = np.abs(fd.stiffness / exact.stiffness - 1.0)
@@ -91,7 +94,6 @@ def stiffness_error_map(exact, fd):
 
 def _reason_markers(ax, forces) -> None:
     """Mark, on a (v1, v2) map in degrees, the directions not limited by a cable going slack."""
-    import numpy as np
 
     V1, V2 = np.meshgrid(np.degrees(forces.v1), np.degrees(forces.v2), indexing="ij")
     reason = forces.reason
@@ -106,7 +108,6 @@ def fig5_allowable_forces(forces, *, title: str | None = None):
     """Fig. 5: the allowable set of a :class:`tensejax.loads.AllowableForces`, as the surface
     |f_T|/K over (v1, v2) (colour bar; limiting conditions marked) and the boundary surface in force
     space, |f_T|/K times the direction of Eq. 17."""
-    import numpy as np
 
     f = np.asarray(forces.max_force)
     fig = plt.figure(figsize=(14, 5.6), constrained_layout=True)
@@ -130,7 +131,6 @@ def allowable_forces_criteria(exact, paper, *, labels=("exact criterion", "paper
     """Two allowable sets side by side and their difference, over (v1, v2): by default |f_T|/K with the
     exact criterion (reduced Hessian positive definite) and with the paper's (Newton converges, no
     jump); ``labels`` names the two sets otherwise (e.g. two mechanisms)."""
-    import numpy as np
 
     fig, axes = plt.subplots(1, 3, figsize=(17, 4.8), constrained_layout=True)
     vmax = max(np.max(exact.max_force), np.max(paper.max_force))
@@ -156,7 +156,6 @@ def force_map(fmap):
     """Allowable loads over a slice of the Cartesian workspace (a :class:`tensejax.loads.ForceMap`):
     (a) the largest payload straight down and (b) the weakest direction's magnitude, with arrows of its
     horizontal part; forces normalised by K, poses outside the workspace blank."""
-    import numpy as np
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
     panels = ((fmap.payload, "(a) largest payload straight down"), (fmap.weakest, "(b) weakest direction"))
@@ -181,10 +180,6 @@ def mode_shapes(modes, L: float | None = None, amplitude: float = 0.15):
     (grey) and the mechanism displaced by +-``amplitude`` along the mode (largest q component; blue, red):
     actuators A_iC_i (thick), cables C_iC_{i+1}, tripod struts to the apex. ``L``: the cable length
     (default the paper's)."""
-    import numpy as np
-
-    from .mechanisms.pups3 import Params
-    from .vibrations import mode_nodes
 
     L = Params().L if L is None else L
 
@@ -212,7 +207,6 @@ def frequency_map(fmap, modes: tuple = (0, -1)):
     """Natural frequencies over a slice of the Cartesian workspace (a
     :class:`tensejax.vibrations.FrequencyMap`): one panel per mode index in ``modes`` (default the
     lowest and the highest), poses outside the workspace blank."""
-    import numpy as np
 
     f = fmap.frequencies_hz
     fig, axes = plt.subplots(1, len(modes), figsize=(6 * len(modes), 4.8), constrained_layout=True, squeeze=False)
@@ -231,16 +225,12 @@ def fig8_actuator_workspace(L: float, rho_max: float = 3.0, n: int = 48):
     """The S1 = 0 surface (Eq. 25) bounding the theoretical actuator workspace (Fig. 8), with the vertices
     (ii)-(iv) of Sec. 4.4 marked. For each (rho1, rho2) the boundary rho3 solves S1 = 0, a quadratic in
     rho3^2; both roots are drawn (the tube's two sheets)."""
-    import numpy as np
-
-    from .mechanisms.pups3 import SQRT3 as s3
-    from .workspace import singular_vertices
 
     t = np.linspace(0.0, rho_max, n)
     R1, R2 = np.meshgrid(t, t)
     p1, p2 = R1**2, R2**2
-    b = (2 + s3) * L**2 + p1 + p2  # S1 = -p3^2 + b p3 + c
-    c = (2 + s3) * L**2 * (p1 + p2) - p1**2 - p2**2 + p1 * p2 - (7 + 4 * s3) * L**4
+    b = (2 + SQRT3) * L**2 + p1 + p2  # S1 = -p3^2 + b p3 + c
+    c = (2 + SQRT3) * L**2 * (p1 + p2) - p1**2 - p2**2 + p1 * p2 - (7 + 4 * SQRT3) * L**4
     disc = b**2 + 4 * c
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
@@ -263,7 +253,6 @@ def fig8_actuator_workspace(L: float, rho_max: float = 3.0, n: int = 48):
 def fig9_cartesian_slices(slices: list, rng, unloaded_volume: float):
     """Boundaries of Cartesian-workspace slices (Fig. 9). ``slices``: (z, X, Y, margin) from
     ``workspace.slice_grid``; the boundary is the zero contour of the margin."""
-    import matplotlib.lines as mlines
 
     fig, ax = plt.subplots(figsize=(6.5, 6))
     colours = plt.cm.viridis([i / max(1, len(slices) - 1) for i in range(len(slices))])
@@ -283,7 +272,6 @@ def fig9_cartesian_slices(slices: list, rng, unloaded_volume: float):
 def stability_map(result: dict, rho3_index: int | None = None):
     """Smallest reduced-Hessian eigenvalue (/K) over slices rho3 = const of the actuator workspace
     (``stability.stability_map``); blank outside S1 > 0."""
-    import numpy as np
 
     grid, eig = result["grid"], result["min_eig"]
     n = grid.shape[2]
@@ -301,7 +289,6 @@ def stability_map(result: dict, rho3_index: int | None = None):
 def loaded_vs_unloaded(result: dict, heights: tuple = (0.5, 1.5, 2.5), title: str = "loaded"):
     """Slices of the loaded workspace (``workspace.loaded_workspace``) beside the unloaded one on the same
     grid: cells inside both, only unloaded, only loaded."""
-    import numpy as np
     from matplotlib.colors import ListedColormap
 
     z = np.asarray(result["z"])

@@ -13,7 +13,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .kkt import kkt_residual
 from .mechanisms import pups3_closed as closed
+from .mechanisms.pups3 import MODEL, Params, zero_loads
+from .statics import solve
 from .workspace import Range, actuator_grid, in_actuator_workspace
 
 EQ65_SIGNS = (-1, 1, -1, -1, 1, 1, -1, -1, 1, -1, 1)
@@ -57,8 +60,6 @@ def stability_map(r: Range = Range(), n: int = 16, params=None, chunk: int = 256
     """Smallest reduced-Hessian eigenvalue on the n^3 grid of the actuator-range cube, NaN outside
     S1 > 0 (Sec. 4.5). Unloaded unless ``params`` carries gravity. Returns the grid, the map, its minimum
     and where it occurs, and the per-point ``Stability`` classes."""
-    from .mechanisms.pups3 import Params
-    from .statics import solve
 
     params = Params(L=r.L) if params is None else params
     grid = actuator_grid(r, n)
@@ -81,9 +82,6 @@ def singularity_approach(rho_path, params=None) -> dict:
     """Along actuator inputs rho_path (m, 3) approaching a singular configuration: S1 (Eq. 25), det A and
     det B (Eqs. 35-36), the norm and smallest singular value of J_D (Eq. 30), and at the equilibrium the
     smallest singular value of the 12 x 12 KKT matrix and the smallest reduced-Hessian eigenvalue."""
-    from .kkt import kkt_residual
-    from .mechanisms.pups3 import MODEL, Params, zero_loads
-    from .statics import solve
 
     params = Params() if params is None else params
     rho = jnp.asarray(rho_path, dtype=float)

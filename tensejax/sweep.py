@@ -33,7 +33,12 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from .batch import jit
+from . import statics
+from .batch import DEFAULT_CHUNK as VMAP_CHUNK
+from .batch import jit, map_batched
+from .equilibrium import solve_direct
+from .mechanisms.pups3 import MODEL, Params
+from .solution import Status
 from .store import (
     barrier,
     chunk_count,
@@ -115,10 +120,6 @@ class ChunkSolver(NamedTuple):
 
 @jit(static_argnames=("opts",))
 def _solve_local(rho, params, loads, opts):
-    from .batch import DEFAULT_CHUNK as VMAP_CHUNK
-    from .batch import map_batched
-    from .equilibrium import solve_direct
-    from .mechanisms.pups3 import MODEL
 
     fn = lambda r, p, l: solve_direct(MODEL, r, p, l, opts)  # noqa: E731
     # this process's devices only: under jax.distributed, jax.devices() lists every process's devices
@@ -128,8 +129,6 @@ def _solve_local(rho, params, loads, opts):
 def pups3(params=None, *, forces=None, tripod=None, options=None, criterion: str | None = None) -> ChunkSolver:
     """The 3-PUPS direct problem (``tensejax.solve``, Sec. 3.1) at every point (rho1, rho2, rho3) of a grid,
     with the same parameters, loads (forces (3, 3) on C1..C3, tripod (3,)) and options everywhere."""
-    from . import statics
-    from .mechanisms.pups3 import Params
 
     params = statics.validate_params(Params() if params is None else params)
     forces = np.zeros((3, 3)) if forces is None else np.asarray(forces, dtype=float)
@@ -233,7 +232,6 @@ def sweep(
                 progress(1)
     barrier("done")
     complete = consolidate(out, manifest) if rank == 0 else None
-    from .solution import Status
 
     return {
         "out": str(out),

@@ -29,10 +29,12 @@ import numpy as np
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
 from .kkt import lagrangian
 from .linalg import eigvalsh, jacobi_eigh, linear_solve, tangent_basis
+from .loads import pose_slice
 from .mechanisms import pups3
 from .mechanisms.pups3 import Loads, Params
 from .model import Model
 from .solution import Equilibrium, Status
+from .statics import solve
 
 # --- linear algebra (vmap-safe: no LAPACK) ---------------------------------------------------------
 
@@ -191,7 +193,6 @@ def modes(
     """Natural frequencies and mode shapes of the 3-PUPS at actuator lengths ``rho`` (..., 3) about the
     equilibrium of ``tensejax.solve`` under gravity, ``forces``, ``tripod`` and the weight of a
     ``payload`` mass at the tripod apex. Needs ``params.m > 0``."""
-    from .statics import solve
 
     validate_mass(params, payload)
     tripod = (0.0 if tripod is None else jnp.asarray(tripod, dtype=float)) + payload_weight(params, payload)
@@ -228,7 +229,6 @@ def frequency_map(
     """Frequencies and mode shapes at every pose of an n x n grid of the slice z: inverse statics
     (Sec. 3.2) under gravity and the payload's weight (:func:`tensejax.loads.pose_slice`), then
     :func:`modes_at` in one batch."""
-    from .loads import pose_slice
 
     validate_mass(params, payload)
     tripod = np.asarray(payload_weight(params, payload))

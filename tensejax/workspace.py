@@ -19,6 +19,8 @@ import numpy as np
 
 from .batch import jit
 from .mechanisms import pups3_closed as closed
+from .solution import Status
+from .statics import inverse
 
 
 class Range(NamedTuple):
@@ -232,8 +234,6 @@ def loaded_workspace(
     point). Returns the points, statuses, rho, the inside mask, the volume (count * spacing^3) and the
     unloaded count on the same grid for a like-for-like comparison.
     """
-    from .solution import Status
-    from .statics import inverse
 
     axes, grid, candidate = _loaded_grid(r, spacing, pad)
     points = grid.reshape(-1, 3)

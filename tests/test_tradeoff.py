@@ -71,19 +71,20 @@ def test_first_order_check_and_pareto_filter():
 @pytest.fixture(scope="module")
 def front():
     setup = tradeoff.Setup(grid=2)
-    # two weights from the three default starts and a grid of 2: the shapes of the CLI test below (one compile)
-    return setup, tradeoff.pareto(tradeoff.default_weights(2), steps=4, setup=setup)
+    # six weights from the three default starts and a grid of 2: the shapes of notebook 08 and of the CLI test
+    # below, so that their compiled programs are shared (the persistent cache of the test session)
+    return setup, tradeoff.pareto(tradeoff.default_weights(6), steps=4, setup=setup)
 
 
 def test_objective_gradient_matches_central_differences(front):
     setup, _ = front
     x = feasible.project(
-        np.tile(tradeoff.STARTS, (2, 1)), tradeoff.constraints(tradeoff.Limits())
-    )  # 6 rows, like the fixture's
+        np.tile(tradeoff.STARTS, (6, 1)), tradeoff.constraints(tradeoff.Limits())
+    )  # 18 rows, like the fixture's
     # off the slice heights: with a slice exactly at z = rho_min (1.25 here) the slice sum has a kink there
     # (an inner circle of radius 0 appears), where neither derivative is the one-sided difference quotient
     x[:, 3] += 0.0037
-    w = np.repeat(tradeoff.default_weights(2), 3)
+    w = np.repeat(tradeoff.default_weights(6), 3)
     (f, *_), grad = tradeoff._evaluate(x, w, setup)
     for j in range(5):
         h = 1e-6
@@ -97,7 +98,7 @@ def test_objective_gradient_matches_central_differences(front):
 
 def test_front_designs_are_verified_non_dominated_and_monotone(front):
     _, result = front
-    assert len(result["designs"]) == 2 and result["front"]
+    assert len(result["designs"]) == 6 and result["front"]
     for d in result["designs"]:
         v = d["verification"]
         assert v["constraints_satisfied"] and v["failed_points"] == 0
@@ -115,7 +116,7 @@ def test_front_designs_are_verified_non_dominated_and_monotone(front):
 
 def test_cli_pareto_json_and_invalid_input(capsys, tmp_path):
     fig = tmp_path / "front.png"
-    argv = ["design", "--objective", "pareto", "--steps", "1", "--grid", "2", "--weights", "2", "--json"]
+    argv = ["design", "--objective", "pareto", "--steps", "1", "--grid", "2", "--weights", "6", "--json"]
     assert run(argv + ["--plot", str(fig)]) == 0
     d = json.loads(capsys.readouterr().out)
     for key in ("designs", "front", "non_dominated", "front_monotone", "starts_disagree", "all_verified"):

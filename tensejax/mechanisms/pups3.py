@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from ..model import Description, Model
 from ..solution import Status
 from . import pups3_closed as closed
+from .pups3_closed import actuator_axes
 
 SQRT3 = closed.SQRT3
 GAMMA = 2.0 * jnp.pi / 3.0  # angle between the passive prismatic joints (Fig. 2b)
@@ -60,11 +61,6 @@ def base_nodes(xi: jax.Array) -> jax.Array:
             jnp.stack([zero, xi[2], zero]),
         ]
     )
-
-
-def actuator_axes(alpha: jax.Array, beta: jax.Array) -> jax.Array:
-    """Unit vectors e_i along the actuators from XZ Euler angles (Eq. 3), shape (3, 3)."""
-    return jnp.stack([-jnp.sin(beta), jnp.cos(alpha) * jnp.cos(beta), jnp.sin(alpha) * jnp.cos(beta)], axis=-1)
 
 
 def nodes(q: jax.Array, rho: jax.Array) -> tuple[jax.Array, jax.Array]:

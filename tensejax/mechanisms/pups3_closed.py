@@ -14,6 +14,12 @@ HOME = (0.0, 0.0, 2.0)  # the home pose, on the mechanism's axis of symmetry
 PHI = 5.0 * jnp.pi / 6.0  # rotation of the effector relative to the base (Eq. 1 with epsilon = 3)
 
 
+def actuator_axes(alpha: jax.Array, beta: jax.Array) -> jax.Array:
+    """Unit vectors e_i along the actuators from XZ Euler angles (Eq. 3), shape (3, 3); the
+    model's coordinates (:mod:`tensejax.mechanisms.pups3`) and the inverted mechanism's (Eq. 42) alike."""
+    return jnp.stack([-jnp.sin(beta), jnp.cos(alpha) * jnp.cos(beta), jnp.sin(alpha) * jnp.cos(beta)], axis=-1)
+
+
 def effector_points(L: jax.Array) -> jax.Array:
     """Positions s'_i of the nodes C_i in the effector frame (Eq. 19), rows i; also a_i (Sec. 4.1)."""
     return jnp.array([[-0.5, -SQRT3 / 6.0, 0.0], [0.5, -SQRT3 / 6.0, 0.0], [0.0, SQRT3 / 3.0, 0.0]]) * L
@@ -107,8 +113,6 @@ def cable_tension(K: jax.Array, L: jax.Array) -> jax.Array:
 def minimal_nodes(qm: jax.Array, rho: jax.Array, L: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Nodes of the inverted mechanism: C_i fixed at c_im (Eq. 44), A_i = c_im + rho_i e_im (Eq. 43),
     with e_im from qm = [alpha_1m, beta_1m, ..., beta_3m] (Eqs. 41-42, the same form as Eq. 3)."""
-    from .pups3 import actuator_axes
-
     c = effector_points(L)
     return c + rho[:, None] * actuator_axes(qm[0::2], qm[1::2]), c
 
