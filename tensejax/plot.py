@@ -153,7 +153,7 @@ def allowable_forces_criteria(exact, paper, *, labels=("exact criterion", "paper
 
 
 def force_map(fmap):
-    """Allowable loads over a slice of the Cartesian workspace (a :class:`tensejax.loads.ForceMap`):
+    """Allowable loads over a slice of the Cartesian workspace (a :class:`tensejax.slices.ForceMap`):
     (a) the largest payload straight down and (b) the weakest direction's magnitude, with arrows of its
     horizontal part; forces normalised by K, poses outside the workspace blank."""
 

@@ -3,7 +3,7 @@
 The usable workspace is the Cartesian workspace (Sec. 4.6) above a clearance height h. Its volume V_h is
 the slice sum over the slices above h (``workspace.volume_above``: exact slice areas, so its gradient in
 L, rho_min and rho_max is exact). Its weakest point is measured by S, the smallest stiffness over it under
-gravity: a soft minimum (``design.soft_min``, temperature tau on log stiffness) of the absolute stiffness
+gravity: a soft minimum (``objectives.soft_min``, temperature tau on log stiffness) of the absolute stiffness
 of C1..C3 along X, Y, Z (Eq. 18 times K, exact compliance of ``tensejax.stiffness``) over an n^3 grid of
 the actuator range, rho = rho_min + (rho_max - rho_min) t with t in [0, 1]^3. Each grid point is weighted
 by a smooth step of its clearance z(rho) - h (Eqs. 22-24; zero outside S1 > 0, Eq. 25), so that points
@@ -32,9 +32,10 @@ import numpy as np
 from . import feasible, stiffness, workspace
 from .batch import jit
 from .continuation import Options
-from .design import OPTIONS, soft_min
+from .design import OPTIONS
 from .mechanisms import pups3_closed as closed
 from .mechanisms.pups3 import SQRT3, Params
+from .objectives import soft_min
 from .solution import Status
 from .statics import solve
 

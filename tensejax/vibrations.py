@@ -29,10 +29,10 @@ import numpy as np
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
 from .kkt import lagrangian
 from .linalg import eigvalsh, jacobi_eigh, linear_solve, tangent_basis
-from .loads import pose_slice
 from .mechanisms import pups3
 from .mechanisms.pups3 import Loads, Params
 from .model import Model
+from .slices import pose_slice
 from .solution import Equilibrium, Status
 from .statics import solve
 
@@ -202,7 +202,7 @@ def modes(
 
 class FrequencyMap(NamedTuple):
     """Natural frequencies over the slice z of the Cartesian workspace, index [iy, ix] (as
-    :func:`tensejax.loads.pose_slice`): ``modes`` a :class:`Modes` of leading shape (n, n), NaN
+    :func:`tensejax.slices.pose_slice`): ``modes`` a :class:`Modes` of leading shape (n, n), NaN
     outside; ``inside`` the poses with a stable equilibrium and rho in range."""
 
     x: np.ndarray
@@ -227,7 +227,7 @@ def frequency_map(
     extent: float | None = None,
 ) -> FrequencyMap:
     """Frequencies and mode shapes at every pose of an n x n grid of the slice z: inverse statics
-    (Sec. 3.2) under gravity and the payload's weight (:func:`tensejax.loads.pose_slice`), then
+    (Sec. 3.2) under gravity and the payload's weight (:func:`tensejax.slices.pose_slice`), then
     :func:`modes_at` in one batch."""
 
     validate_mass(params, payload)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import tensejax
-from tensejax import cli
+from tensejax import cli, objectives
 from tensejax import design as D
 from tensejax.kkt import kkt_residual, reduced_hessian_min_eig
 from tensejax.mechanisms.pups3 import MODEL
@@ -111,9 +111,9 @@ def test_soft_min_masks_and_tends_to_the_minimum():
     v = jnp.array([1.0, 2.0, 3.0, jnp.nan])
     w = jnp.array([1.0, 1.0, 1.0, 0.0])
     closed = -0.5 * np.log(np.mean(np.exp(-np.array([1.0, 2.0, 3.0]) / 0.5)))  # definition, NaN left out
-    assert float(D.soft_min(v, w, 0.5)) == pytest.approx(closed, rel=1e-12)
-    assert float(D.soft_min(v, w, 1e-3)) == pytest.approx(1.0, abs=1e-2)  # min + tau log 3
-    g = jax.grad(lambda v: D.soft_min(v, w, 0.5))(v)
+    assert float(objectives.soft_min(v, w, 0.5)) == pytest.approx(closed, rel=1e-12)
+    assert float(objectives.soft_min(v, w, 1e-3)) == pytest.approx(1.0, abs=1e-2)  # min + tau log 3
+    g = jax.grad(lambda v: objectives.soft_min(v, w, 0.5))(v)
     assert np.all(np.isfinite(np.asarray(g))) and float(g[3]) == 0.0
 
 

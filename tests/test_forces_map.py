@@ -1,4 +1,4 @@
-"""Allowable loads over a slice of the Cartesian workspace (``tensejax.loads.force_map``): every pose of
+"""Allowable loads over a slice of the Cartesian workspace (``tensejax.slices.force_map``): every pose of
 the map must equal ``tensejax forces`` run on that pose alone, for both criteria.
 
 Shapes are chosen to reuse the compiled solvers of tests/test_loads.py: batches of 48 rows (12 x 4
@@ -15,8 +15,9 @@ import pytest
 from tensejax import Params, inverse, jit
 from tensejax.cli import run
 from tensejax.limit import SMOOTH_LIMITS, limit_load
-from tensejax.loads import DOWN, allowable_forces, force_map
+from tensejax.loads import DOWN, allowable_forces
 from tensejax.mechanisms import pups3_closed as closed
+from tensejax.slices import force_map
 
 Z = 2.0
 RES = 1e-4  # the default resolution: the map and a lone pose bracket the same limit to within it

@@ -384,7 +384,7 @@ def test_no_equilibrium_near_gives_a_status(tmp_path, capsys):
     assert len(err) == 1 and "no stable equilibrium" in err[0]
 
 
-@pytest.mark.parametrize("name", ["kenner3", "snelson_x"])
+@pytest.mark.parametrize("name", ["kenner3", "snelson_x", "pups3_reinforced"])
 def test_perturbed_drawings_of_the_examples(name):
     """The shipped examples from drawings perturbed by up to 20 % of the mean member length (projected
     on their supports) reach one equilibrium; for the prism, Kenner's twist 90 + 180/n degrees."""

@@ -19,7 +19,7 @@ def _emit(d: dict, target: str) -> None:
 
 
 def _cmd_map(args, params) -> int:
-    from .. import loads
+    from .. import loads, slices
     from ..progress import Progress
     from ..solution import Status
 
@@ -29,9 +29,9 @@ def _cmd_map(args, params) -> int:
         raise InvalidInput("--map computes rho at every pose of the slice: drop --rho and --direction")
     if args.n < 1 or args.n_v1 < 1 or args.n_v2 < 1:
         raise InvalidInput("--n, --n-v1 and --n-v2 must be >= 1")
-    total = loads.map_progress_total(args.n, args.n_v1 * args.n_v2, params, args.f_max, args.resolution)
+    total = slices.map_progress_total(args.n, args.n_v1 * args.n_v2, params, args.f_max, args.resolution)
     with Progress("allowable forces over the slice", total) as bar:
-        r = loads.force_map(
+        r = slices.force_map(
             args.z, args.n, params, n_v1=args.n_v1, n_v2=args.n_v2, criterion=args.criterion, f_max=args.f_max,
             resolution=args.resolution, progress=bar.update,
         )  # fmt: skip

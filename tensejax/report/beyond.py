@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import comparison, loads, plot, tensegrity, vibrations
+from .. import comparison, loads, plot, slices, tensegrity, vibrations
 from .context import Context, row, save
 
 
 def section_beyond_the_paper(ctx: Context) -> tuple[list[dict], list[str]]:
     """The conclusion's open questions: allowable loads across a workspace slice (7 x 7 poses at z = 2,
     12 x 6 directions) and small vibrations about the equilibrium at rho = [2, 2, 2]."""
-    fmap = loads.force_map(2.0, 7, ctx.params, n_v1=12, n_v2=6)
+    fmap = slices.force_map(2.0, 7, ctx.params, n_v1=12, n_v2=6)
     centre = loads.allowable_forces(fmap.rho[3, 3], ctx.params, v1=[0.0], v2=[-np.pi / 2])
     gap = abs(float(centre.max_force[0, 0]) - float(fmap.payload[3, 3]))
     inside = fmap.inside
