@@ -57,6 +57,12 @@ def _on_event(name, seconds, **_):
 jax.monitoring.register_event_duration_secs_listener(_on_event)
 
 
+def pytest_collection_modifyitems(session, config, items):
+    """The guides' Python blocks (tests/test_docs.py) run last: their examples use the shapes of the tests,
+    so their programs are loaded from the session's cache, compiled by the tests before them."""
+    items.sort(key=lambda item: item.nodeid.startswith("tests/test_docs.py::test_python_block_runs"))
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item):
     _current[0] = item.nodeid

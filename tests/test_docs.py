@@ -31,15 +31,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 # Pages whose ```python blocks are not run, with the reason (their commands, JSON and links are still
-# checked); TENSEJAX_DOCS_ALL=1 runs them too. CPU seconds: cold, measured on the 2-core VM, each page
-# alone. Empty it once they pass and fit the suite's time budget.
-NOT_RUN: dict[str, str] = {
-    "docs/forces.md": "slow: ~470 s of CPU (an allowable-force set, a force map, a jitted grad of limit_load)",
-    "docs/reliability.md": "slow: ~100 s of CPU",
-    "docs/scale.md": "slow: ~80 s of CPU (an 8000-point sweep)",
-    "docs/notebooks.md": "slow: ~70 s of CPU",
-    "docs/structures.md": "slow: ~55 s of CPU",
-}
+# checked); TENSEJAX_DOCS_ALL=1 runs them too. Empty: every page runs, after the other tests (conftest.py),
+# whose compiled programs the examples reuse.
+NOT_RUN: dict[str, str] = {}
 RUN_ALL = os.environ.get("TENSEJAX_DOCS_ALL", "") not in ("", "0")
 
 SHELLS = {"bash", "sh", "shell", "console"}
