@@ -361,6 +361,18 @@ def test_cli_modes_structure(tmp_path, capsys):
     np.testing.assert_allclose(d["frequencies_hz"], [np.sqrt(30.0) / (2 * np.pi)], rtol=1e-10)
 
 
+def test_cli_modes_of_a_massless_structure_exits_2(tmp_path, capsys):
+    """A structure whose moving node carries no mass has no vibrations (the mass matrix is singular on the
+    tangent space): one line naming the masses, exit 2."""
+    d = spring_column().to_dict()
+    d["masses"] = {}
+    path = tmp_path / "massless.json"
+    path.write_text(json.dumps(d))
+    assert run(["modes", "--structure", str(path), "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "masses" in err[0]
+
+
 def test_no_equilibrium_near_gives_a_status(tmp_path, capsys):
     """Two nodes on parallel lines joined by a bar, one loaded along its line: nothing resists the
     translation, the energy has no minimum, and the relaxation reports a status instead of a point;

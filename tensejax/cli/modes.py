@@ -41,6 +41,11 @@ def _cmd_structure_modes(args) -> int:
 
     t, inputs, loads = structure_from(args)
     r = tensegrity.modes(t, inputs, loads=loads, criterion=args.criterion)
+    if int(r.status) == Status.INVALID_INPUT and int(r.equilibrium.status) == Status.CONVERGED:
+        raise InvalidInput(
+            "small vibrations need mass on every moving node: give the description's 'masses' (without, the "
+            "mass matrix is singular on the tangent space of the bars and cables)"
+        )
     status, d = modes_dict(r, "output")
     print_json(d) if args.json else print(f"{d['status']}: frequencies (Hz) {np.asarray(r.frequencies_hz)}")
     return 0 if status == Status.CONVERGED else EXIT_NO_EQUILIBRIUM
@@ -97,8 +102,8 @@ def add_modes(sub) -> None:
         "status, message, frequencies_hz (ascending), omega (rad/s), modes (one vector in q per frequency, unit "
         "modal mass), x. Exit 0: stable equilibrium; 3: none (the status says why); 2: invalid input (--m must "
         "be > 0). With --structure FILE: the same keys for a described structure about its equilibrium at "
-        "--input NAME=VALUE, point masses from its 'masses' (status invalid_input where they leave a moving "
-        "node massless); modes in its free coordinates.",
+        "--input NAME=VALUE, point masses from its 'masses' (exit 2 where they leave a moving node "
+        "massless); modes in its free coordinates.",
     )
     p.add_argument(
         "--rho", nargs=3, type=positive_float, metavar=("R1", "R2", "R3"), help="actuator lengths rho_1..rho_3"
