@@ -26,11 +26,13 @@ FIRST_CALL = """
 import json, time
 t0 = time.perf_counter()
 import jax, numpy as np, tensejax
-from tensejax import batch, statics
+from tensejax import batch, continuation, statics
 t1 = time.perf_counter()
-rho, params, loads, _ = statics._prepare(np.full(3, 2.0), "rho", tensejax.Params(m=0.02 / 9.81), None, None)
-args = jax.tree.map(lambda a: np.broadcast_to(a, (batch.DEFAULT_CHUNK,) + a.shape), (rho, params, loads, rho))
-point = batch.Point(statics._direct, (statics._options(None), False))
+rho, params, loads, _ = statics.broadcast_points(np.full(3, 2.0), "rho", tensejax.Params(m=0.02 / 9.81), None, None)
+opts = statics.solver_options(None)
+one = (rho, params, loads, rho, continuation.option_values(opts))
+args = jax.tree.map(lambda a: np.broadcast_to(a, (batch.DEFAULT_CHUNK,) + a.shape), one)
+point = batch.Point(statics._direct, (opts.criterion,))
 lowered = batch._program.lower(point, args, batch.DEFAULT_CHUNK, tuple(jax.devices()))
 t2 = time.perf_counter()
 compiled = lowered.compile()

@@ -12,7 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import tensegrity, vibrations
+from . import analyses, tensegrity, vibrations
 from .loads import AllowableForces
 from .solution import Status
 
@@ -28,7 +28,7 @@ class Analyses(NamedTuple):
     principal_stiffness: np.ndarray
     allowable: AllowableForces
     modes: vibrations.Modes
-    workspace: tensegrity.WorkspaceMap
+    workspace: analyses.WorkspaceMap
 
 
 def analyse(
@@ -46,15 +46,15 @@ def analyse(
     """Stiffness at ``node`` and the allowable set at ``load_node`` (``n_v1`` x ``n_v2`` directions up to
     ``f_max``, to ``resolution``) at the described inputs, the vibrations there with members as uniform
     rods of ``rod_masses`` (member name -> mass) on top of the node masses, and the workspace map over
-    ``axes`` (input name -> grid values, as :func:`tensejax.tensegrity.workspace_map`)."""
+    ``axes`` (input name -> grid values, as :func:`tensejax.analyses.workspace_map`)."""
     c = np.asarray(tensegrity.compliance(t, node).blocks[0])
     if not np.all(np.isfinite(c)):
         raise ValueError("the structure has no stable equilibrium at its described inputs")
     return Analyses(
         np.sort(1.0 / np.linalg.eigvalsh(c))[::-1],
-        tensegrity.allowable_forces(t, load_node, n_v1=n_v1, n_v2=n_v2, f_max=f_max, resolution=resolution),
-        tensegrity.modes(t, rod_masses=rod_masses),
-        tensegrity.workspace_map(t, axes),
+        analyses.allowable_forces(t, load_node, n_v1=n_v1, n_v2=n_v2, f_max=f_max, resolution=resolution),
+        analyses.modes(t, rod_masses=rod_masses),
+        analyses.workspace_map(t, axes),
     )
 
 
@@ -69,8 +69,8 @@ class WorkspaceChange(NamedTuple):
     lost_status: dict
 
 
-def workspace_change(before: tensegrity.WorkspaceMap, after: tensegrity.WorkspaceMap) -> WorkspaceChange:
-    """Compare two workspace maps computed over the same axes (:func:`tensejax.tensegrity.workspace_map`)."""
+def workspace_change(before: analyses.WorkspaceMap, after: analyses.WorkspaceMap) -> WorkspaceChange:
+    """Compare two workspace maps computed over the same axes (:func:`tensejax.analyses.workspace_map`)."""
     same = before.axes.keys() == after.axes.keys() and all(
         np.array_equal(before.axes[k], after.axes[k]) for k in before.axes
     )

@@ -9,6 +9,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .kkt import kkt_residual, lerp, linearise, point_status
 from .linalg import lu_solve
@@ -17,7 +18,9 @@ from .solution import Status
 
 
 class Options(NamedTuple):
-    """Solver options (static: changing one recompiles).
+    """Solver options. The front ends (:func:`tensejax.solve`, :func:`tensejax.inverse`, the structures')
+    pass the numbers to the compiled solver as data (:func:`option_values`), so that solves with other
+    tolerances, increments or caps reuse one program; only ``criterion`` selects another program.
 
     tol: absolute tolerance on the infinity norm of the KKT residual (Eq. 14).
     increment_steps: Newton iterations allowed per continuation increment before it is halved.
@@ -40,6 +43,22 @@ class Options(NamedTuple):
     max_trips: int = 400
     broyden_steps: int = 16
     criterion: str = "exact"
+
+
+NUMERIC_OPTIONS = tuple(f for f in Options._fields if f != "criterion")
+
+
+def option_values(opts: Options, shape: tuple[int, ...] = ()) -> np.ndarray:
+    """The numeric fields of ``opts`` (:data:`NUMERIC_OPTIONS`) as one float array, broadcast to
+    ``shape + (7,)``: one row per point of a batch, data to the compiled solver."""
+    values = np.array([getattr(opts, f) for f in NUMERIC_OPTIONS], dtype=float)
+    return np.broadcast_to(values, tuple(shape) + values.shape)
+
+
+def from_values(criterion: str, values) -> Options:
+    """The :class:`Options` of one point inside a program: ``criterion`` (static) and the numbers of
+    :func:`option_values` (traced); every solver step uses them in array arithmetic only."""
+    return Options(*(values[i] for i in range(len(NUMERIC_OPTIONS))), criterion=criterion)
 
 
 class _Trip(NamedTuple):

@@ -124,14 +124,14 @@ class Problem(NamedTuple):
     name: str
     question: str
     sense: str  # "max" or "min"
-    free: tuple[str, ...]
-    initial: Design
-    bounds: Bounds
     poses: jax.Array  # (N, 3)
     tripod: jax.Array  # (N, 3)
     objective: Callable  # PoseAnalysis -> scalar
     optimiser: str  # "adam" or "lbfgs"
     learning_rate: float = 0.05
+    free: tuple[str, ...] = ("K", "K_base", "L")
+    initial: Design = PAPER
+    bounds: Bounds = Bounds()
 
 
 OBJECTIVES = ("stiffness", "target", "load")
@@ -141,58 +141,31 @@ def problem(name: str = "stiffness", *, grid: int = 8, target=(0.5, 0.5, 2.4), l
     """One of :data:`OBJECTIVES`. ``grid``: poses per side for ``stiffness``; ``target``: node C1 stiffness
     along X, Y, Z for ``target``; ``load``: downward tripod force for ``load`` (units of the paper's K)."""
     home = jnp.asarray([HOME])
-    none = jnp.zeros((1, 3))
-    both = ("K", "K_base", "L")
     if name == "stiffness":
         poses = pose_grid(grid).reshape(-1, 3)
-        return Problem(
-            name,
+        question = (
             "How should a fixed budget of spring stiffness be split between base and transversal springs, and how "
             f"long should the cables be, so that the least stiff node and axis over a {grid}x{grid} grid of poses "
-            "(|x|, |y| <= 0.3 at z = 2) is as stiff as possible under gravity (m g = 0.02)?",
-            "max",
-            both,
-            PAPER,
-            Bounds(),
-            poses,
-            jnp.zeros_like(poses),
-            smooth_min_stiffness,
-            "adam",
+            "(|x|, |y| <= 0.3 at z = 2) is as stiff as possible under gravity (m g = 0.02)?"
         )
+        return Problem(name, question, "max", poses, jnp.zeros_like(poses), smooth_min_stiffness, "adam")
     if name == "target":
         if len(target) != 3 or not all(np.isfinite(target)) or min(target) <= 0:
             raise ValueError(f"target must be three positive stiffnesses (X, Y, Z), got {target}")
-        return Problem(
-            name,
+        question = (
             f"Which spring constants and cable length give node C1 the stiffness {tuple(float(t) for t in target)} "
-            "along X, Y, Z at the home pose under gravity (a compliant mechanism tuned for contact)?",
-            "min",
-            both,
-            PAPER,
-            Bounds(),
-            home,
-            none,
-            lambda a: target_error(a, target),
-            "lbfgs",
+            "along X, Y, Z at the home pose under gravity (a compliant mechanism tuned for contact)?"
         )
+        return Problem(name, question, "min", home, jnp.zeros((1, 3)), lambda a: target_error(a, target), "lbfgs")
     if name == "load":
         if not np.isfinite(load) or load < 0:
             raise ValueError(f"load must be a finite force >= 0, got {load}")
-        return Problem(
-            name,
+        question = (
             "How should the spring budget and the cable length be chosen so that the mechanism holding the home "
             f"pose under a downward tripod load of {load} keeps the largest stability margin (smallest reduced-"
-            "Hessian eigenvalue), i.e. can take the most extra load before it collapses?",
-            "max",
-            both,
-            PAPER,
-            Bounds(),
-            home,
-            jnp.asarray([[0.0, 0.0, -load]]),
-            load_margin,
-            "adam",
-            0.02,
+            "Hessian eigenvalue), i.e. can take the most extra load before it collapses?"
         )
+        return Problem(name, question, "max", home, jnp.asarray([[0.0, 0.0, -load]]), load_margin, "adam", 0.02)
     raise ValueError(f"unknown objective {name!r}; choose one of {', '.join(OBJECTIVES)}")
 
 

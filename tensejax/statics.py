@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
-from .continuation import Options
+from .continuation import Options, from_values, option_values
 from .equilibrium import solve_direct, solve_inverse
 from .mechanisms.pups3 import MODEL, Loads, Params
 from .solution import Equilibrium, Status
@@ -47,7 +47,9 @@ def _loads(forces, tripod) -> Loads:
     return Loads(forces, tripod)
 
 
-def _prepare(points, name, params, forces, tripod):
+def broadcast_points(points, name, params, forces, tripod):
+    """Points (..., 3) (actuator lengths or poses, called ``name`` in errors), params and loads checked and
+    broadcast to one batch shape, returned with it."""
     points = jnp.asarray(points, dtype=float)
     if points.ndim == 0 or points.shape[-1] != 3:
         raise ValueError(f"{name} must have shape (..., 3), got {points.shape}")
@@ -63,7 +65,8 @@ def _prepare(points, name, params, forces, tripod):
     return points, params, loads, shape
 
 
-def _options(options: Options | None, **overrides) -> Options:
+def solver_options(options: Options | None, **overrides) -> Options:
+    """``options`` (default :class:`Options`) with the overrides that are not None; the criterion checked."""
     opts = (options or Options())._replace(**{k: v for k, v in overrides.items() if v is not None})
     if opts.criterion not in ("exact", "paper"):
         raise ValueError(f"criterion must be 'exact' or 'paper', got {opts.criterion!r}")
@@ -80,7 +83,7 @@ def _refuse_traced_throw(throw: bool, *trees) -> None:
         )
 
 
-def _finish(result: Equilibrium, throw: bool) -> Equilibrium:
+def finish(result: Equilibrium, throw: bool) -> Equilibrium:
     """With ``throw``, raise RuntimeError naming the first failed point (:func:`_refuse_traced_throw`
     where the statuses are traced: inputs that are constants of a jitted function)."""
     _refuse_traced_throw(throw, result.status)
@@ -94,12 +97,13 @@ def _finish(result: Equilibrium, throw: bool) -> Equilibrium:
     return result
 
 
-def _direct(opts, path, rho, params, loads, start):
-    return solve_direct(MODEL, rho, params, loads, opts, start if path else None)
+def _direct(criterion, rho, params, loads, start, values):
+    # start = rho (no start given) is a path of length zero: the same solve as without u_start, in one program
+    return solve_direct(MODEL, rho, params, loads, from_values(criterion, values), start)
 
 
-def _inverse(opts, x, params, loads):
-    return solve_inverse(MODEL, x, params, loads, opts)
+def _inverse(criterion, x, params, loads, values):
+    return solve_inverse(MODEL, x, params, loads, from_values(criterion, values))
 
 
 def solve(
@@ -124,12 +128,12 @@ def solve(
     stability stops it. Differentiable (forward and reverse) in rho, every Params leaf and the loads.
     """
     _refuse_traced_throw(throw, rho, params, forces, tripod, start)  # before tracing the solver
-    rho, params, loads, shape = _prepare(rho, "rho", params, forces, tripod)
-    opts = _options(options, criterion=criterion, tol=tol)
-    path = start is not None
+    rho, params, loads, shape = broadcast_points(rho, "rho", params, forces, tripod)
+    opts = solver_options(options, criterion=criterion, tol=tol)
     start = jnp.broadcast_to(jnp.asarray(rho if start is None else start, dtype=float), rho.shape)
-    result = map_points(Point(_direct, (opts, path)), (rho, params, loads, start), shape, chunk)
-    return _finish(result, throw)
+    args = (rho, params, loads, start, option_values(opts, shape))
+    result = map_points(Point(_direct, (opts.criterion,)), args, shape, chunk)
+    return finish(result, throw)
 
 
 def inverse(
@@ -147,6 +151,7 @@ def inverse(
     """Inverse static problem (Sec. 3.2): actuator lengths ``rho`` and equilibrium that put the
     effector at ``x`` (..., 3) under the given loads (Eqs. 14 and 16), warm-started by Eqs. 26-28."""
     _refuse_traced_throw(throw, x, params, forces, tripod)  # before tracing the solver
-    x, params, loads, shape = _prepare(x, "x", params, forces, tripod)
-    opts = _options(options, criterion=criterion, tol=tol)
-    return _finish(map_points(Point(_inverse, (opts,)), (x, params, loads), shape, chunk), throw)
+    x, params, loads, shape = broadcast_points(x, "x", params, forces, tripod)
+    opts = solver_options(options, criterion=criterion, tol=tol)
+    args = (x, params, loads, option_values(opts, shape))
+    return finish(map_points(Point(_inverse, (opts.criterion,)), args, shape, chunk), throw)

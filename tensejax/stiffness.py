@@ -84,7 +84,7 @@ def compliance_at(
 ) -> Compliance:
     """Compliance at equilibria already solved (by ``tensejax.solve`` or ``tensejax.inverse``) under
     the same params and loads; points whose status is not CONVERGED get NaN."""
-    rho, params, loads, _ = statics._prepare(equilibrium.rho, "rho", params, forces, tripod)
+    rho, params, loads, _ = statics.broadcast_points(equilibrium.rho, "rho", params, forces, tripod)
     ok = equilibrium.status == Status.CONVERGED
     args = (equilibrium.q, equilibrium.lam, rho, params, loads, ok)
     full = map_points(Point(_response), args, ok.shape, chunk)
@@ -101,7 +101,7 @@ def compliance(
     9 right-hand sides. Differentiable w.r.t. rho, every Params leaf and the loads (through the
     implicit equilibrium and through J).
     """
-    rho, params, loads, _ = statics._prepare(rho, "rho", params, forces, tripod)
+    rho, params, loads, _ = statics.broadcast_points(rho, "rho", params, forces, tripod)
     eq = statics.solve(rho, params, forces=loads.forces, tripod=loads.tripod, options=options)
     return compliance_at(eq, params, forces=loads.forces, tripod=loads.tripod)
 
@@ -167,7 +167,7 @@ def fd_stiffness(
     19 solves of every point go into one ``tensejax.solve`` call; given loads are the base load
     that +-df is added to (the paper uses none). Status: CONVERGED only if all 19 converged.
     """
-    rho, params, loads, shape = statics._prepare(rho, "rho", params, forces, tripod)
+    rho, params, loads, shape = statics.broadcast_points(rho, "rho", params, forces, tripod)
     df = params.K / 1000.0 if df is None else jnp.broadcast_to(jnp.asarray(df, dtype=float), shape)
     unit = jnp.eye(9).reshape(9, 3, 3)
     delta = jnp.concatenate([jnp.zeros((1, 3, 3)), unit, -unit]) * df[..., None, None, None]

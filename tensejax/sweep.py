@@ -135,10 +135,10 @@ def pups3(params=None, *, forces=None, tripod=None, options=None, criterion: str
     tripod = np.zeros(3) if tripod is None else np.asarray(tripod, dtype=float)
     if forces.shape != (3, 3) or tripod.shape != (3,) or not np.all(np.isfinite(np.r_[forces.ravel(), tripod])):
         raise ValueError(f"a sweep takes finite forces (3, 3) and tripod (3,), got {forces.shape} and {tripod.shape}")
-    opts = statics._options(options, criterion=criterion)
+    opts = statics.solver_options(options, criterion=criterion)
 
     def solve(points: np.ndarray):
-        rho, p, loads, _ = statics._prepare(points, "rho", params, forces, tripod)
+        rho, p, loads, _ = statics.broadcast_points(points, "rho", params, forces, tripod)
         return _solve_local(rho, p, loads, opts)
 
     config = {

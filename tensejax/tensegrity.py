@@ -1,6 +1,7 @@
-"""Analyses of any described structure: equilibrium, inverse statics, compliance and stiffness at any
-node, workspace maps over input grids. Batched and differentiable like the 3-PUPS front end
-(:mod:`tensejax.statics`), on the nodal model (:mod:`tensejax.mechanisms.nodal`).
+"""Any described structure prepared for analysis, and its equilibria: direct and inverse statics,
+compliance and stiffness at any node, equilibria relaxed from many drawings. Batched and differentiable
+like the 3-PUPS front end (:mod:`tensejax.statics`), on the nodal model (:mod:`tensejax.mechanisms.nodal`);
+:mod:`tensejax.analyses` builds the allowable forces, workspace maps and vibrations on them.
 
 ``prepare(structure)`` finds the reference equilibrium from the drawing (:func:`tensejax.relax.relax`);
 every other solve starts there and follows the straight input path to the requested inputs (the
@@ -16,10 +17,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import loads, vibrations
 from . import structure as description
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, jit, map_points
-from .continuation import Options
+from .continuation import Options, from_values, option_values
 from .equilibrium import detached_unless, solve_direct, solve_inverse
 from .kkt import kkt_residual, reduced_hessian_min_eig
 from .mechanisms import nodal
@@ -27,7 +27,7 @@ from .mechanisms.nodal import StructureParams
 from .model import Model
 from .relax import relax
 from .solution import Equilibrium, Status
-from .statics import _finish, _options
+from .statics import finish, solver_options
 from .stiffness import node_response
 
 
@@ -107,7 +107,7 @@ def prepare(s, *, options: Options | None = None) -> Tensegrity:
     )
 
 
-def _inputs(t: Tensegrity, inputs) -> jax.Array:
+def inputs_of(t: Tensegrity, inputs) -> jax.Array:
     """Inputs as an array (..., n_inputs) from None (the described ones), a dict name -> value(s) (the
     others stay as described) or an array."""
     names = t.structure.input_names
@@ -144,7 +144,9 @@ def node_loads(t: Tensegrity, loads) -> jax.Array:
     return f
 
 
-def _broadcast(t: Tensegrity, u, params, loads):
+def broadcast(t: Tensegrity, u, params, loads):
+    """Inputs (..., n_inputs), params (None: the described ones) and node loads (..., N, 3) broadcast to
+    one batch shape, returned with it."""
     params = t.params if params is None else StructureParams(*(jnp.asarray(v, dtype=float) for v in params))
     shape = jnp.broadcast_shapes(
         u.shape[:-1],
@@ -159,9 +161,10 @@ def _member_forces(t: Tensegrity, e: Equilibrium, params) -> jax.Array:
     return nodal.member_forces(t.layout, e.q, e.lam, e.rho, params)
 
 
-def _point(t: Tensegrity, opts, inverse, nodes, target, p, f):
+def _point(t: Tensegrity, criterion, inverse, nodes, target, p, f, values):
     """One point: the equilibrium, every member's force and, with ``nodes`` (a tuple of node indices),
     the compliance of those nodes (3n x 3n, :func:`tensejax.stiffness.node_response`)."""
+    opts = from_values(criterion, values)
     if inverse:
         e = solve_inverse(t.model, target, p, f, opts, x_start=t.x_ref)
     else:
@@ -173,8 +176,9 @@ def _point(t: Tensegrity, opts, inverse, nodes, target, p, f):
 
 
 def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, nodes=None):
-    point = Point(_point, (t, opts, inverse, nodes))
-    return map_points(point, (target, params, loads), target.shape[:-1], chunk)
+    point = Point(_point, (t, opts.criterion, inverse, nodes))
+    args = (target, params, loads, option_values(opts, target.shape[:-1]))
+    return map_points(point, args, target.shape[:-1], chunk)
 
 
 def _result(t: Tensegrity, e: Equilibrium, forces) -> StructureEquilibrium:
@@ -194,7 +198,8 @@ def _result(t: Tensegrity, e: Equilibrium, forces) -> StructureEquilibrium:
     )
 
 
-def _require_reference(t: Tensegrity) -> None:
+def require_reference(t: Tensegrity) -> None:
+    """Refuse (ValueError) to analyse a structure whose reference equilibrium was not found."""
     if t.status != Status.CONVERGED:
         raise ValueError(
             f"structure {t.structure.name!r}: no stable equilibrium found from the drawing "
@@ -218,11 +223,11 @@ def solve(
     under ``params`` (a :class:`StructureParams`, default the described ones) and node ``loads``
     (..., N, 3) or a dict node -> force (default the described ones). Any leading batch shape;
     a status per point. Differentiable (forward and reverse) in inputs, every params leaf and loads."""
-    _require_reference(t)
-    u, params, loads, _ = _broadcast(t, _inputs(t, inputs), params, node_loads(t, loads))
-    opts = _options(options, criterion=criterion, tol=tol)
+    require_reference(t)
+    u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
+    opts = solver_options(options, criterion=criterion, tol=tol)
     e, forces, _ = _batched(t, u, params, loads, opts, chunk, False)
-    return _finish(_result(t, e, forces), throw)
+    return finish(_result(t, e, forces), throw)
 
 
 def inverse(
@@ -240,7 +245,7 @@ def inverse(
     """Inverse statics (Sec. 3.2, Eq. 16): the inputs and equilibria that put the output point at
     ``x`` (..., 3), by continuation of the output along the straight path from the reference. Needs
     as many inputs as output coordinates (3)."""
-    _require_reference(t)
+    require_reference(t)
     if len(t.structure.inputs) != 3:
         raise ValueError(
             f"inverse statics needs 3 inputs (one per output coordinate); {t.structure.name!r} has "
@@ -249,9 +254,9 @@ def inverse(
     x = jnp.asarray(x, dtype=float)
     if x.ndim == 0 or x.shape[-1] != 3:
         raise ValueError(f"x must have shape (..., 3), got {x.shape}")
-    x, params, loads, _ = _broadcast(t, x, params, node_loads(t, loads))
-    e, forces, _ = _batched(t, x, params, loads, _options(options, criterion=criterion, tol=tol), chunk, True)
-    return _finish(_result(t, e, forces), throw)
+    x, params, loads, _ = broadcast(t, x, params, node_loads(t, loads))
+    e, forces, _ = _batched(t, x, params, loads, solver_options(options, criterion=criterion, tol=tol), chunk, True)
+    return finish(_result(t, e, forces), throw)
 
 
 class NodeCompliance(NamedTuple):
@@ -279,11 +284,11 @@ def compliance(
     (as :func:`solve`): G J^-1 [G^T; 0] with J the KKT matrix and G = dx_nodes/dq, one factorisation
     per point for every node and direction, as the 3-PUPS's (Sec. 3.4). Stiffness along a unit
     direction d at node i is 1 / (d^T C_ii d)."""
-    _require_reference(t)
+    require_reference(t)
     names = [nodes] if isinstance(nodes, str) else list(nodes)
     index = tuple(t.structure.node(n) for n in names)
-    u, params, loads, _ = _broadcast(t, _inputs(t, inputs), params, node_loads(t, loads))
-    e, forces, c = _batched(t, u, params, loads, _options(options), chunk, False, index)
+    u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
+    e, forces, c = _batched(t, u, params, loads, solver_options(options), chunk, False, index)
     c = jnp.where((e.status == Status.CONVERGED)[..., None, None], c, jnp.nan)
     blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)
     return NodeCompliance(c, blocks, e.status, _result(t, e, forces))
@@ -324,97 +329,3 @@ def from_drawings(t: Tensegrity, positions, *, options: Options | None = None) -
     # the columns of T are orthonormal: d T is the projection onto the free directions
     q0 = d @ t.layout.T
     return map_points(Point(_relaxed, (t, options or Options())), (q0,), q0.shape[:-1])
-
-
-def allowable_forces(
-    t: Tensegrity,
-    node: str,
-    inputs=None,
-    *,
-    v1=None,
-    v2=None,
-    n_v1: int = 24,
-    n_v2: int = 12,
-    criterion: str = "exact",
-    f_max: float = 10.0,
-    resolution: float = 1e-3,
-    chunk: int = DEFAULT_CHUNK,
-) -> loads.AllowableForces:
-    """The allowable set of forces at ``node`` (Sec. 3.3, for any structure) at one configuration:
-    for each direction (v1, v2) of Eq. 17, the largest magnitude (in force units, up to ``f_max``)
-    with an admissible, continuously evolving stable equilibrium, on top of the described loads
-    and gravity. One batched continuation of the force from 0 to f_max per direction; it stops in
-    (t, t + dt) f_max with dt < 2 min_increment, so the limit is bracketed to ``resolution``."""
-    _require_reference(t)
-    loads.validate_search(criterion, f_max, resolution)
-    k = t.structure.node(node)
-    v1, v2, d = loads.direction_grid(v1, v2, n_v1, n_v2)
-    u = np.broadcast_to(np.asarray(_inputs(t, inputs)), (len(d), len(t.inputs)))
-    f = np.broadcast_to(np.asarray(t.loads), (len(d),) + t.loads.shape).copy()
-    f[:, k] += f_max * d
-    opts = loads.continuation_options(criterion, f_max, resolution)
-    e = solve(t, u, loads=f, options=opts, chunk=chunk)
-    status = loads.admitted(e.status, criterion).reshape(len(v1), len(v2))
-    t_max = np.where(status == Status.CONVERGED, 1.0, np.asarray(e.equilibrium.load_factor).reshape(status.shape))
-    return loads.AllowableForces(v1, v2, t_max * f_max, status, criterion, resolution, f_max)
-
-
-class WorkspaceMap(NamedTuple):
-    """Equilibria over a grid of inputs: ``axes`` name -> grid values of each varied input (the others
-    stay as described); every field of ``equilibrium`` has the grid's shape (one axis per varied
-    input, in the order given); ``inside`` where the status is CONVERGED (a stable, admissible
-    equilibrium): the workspace."""
-
-    axes: dict
-    equilibrium: StructureEquilibrium
-    inside: np.ndarray
-
-
-def workspace_map(t: Tensegrity, axes: dict, *, params=None, loads=None, criterion: str | None = None) -> WorkspaceMap:
-    """Batched solves over the grid spanned by ``axes`` (input name -> 1-D values): the workspace of
-    the structure under its parameters and loads, with the effector point and a status per point."""
-    values = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in axes.items()}
-    if not values or any(v.ndim != 1 or v.size == 0 for v in values.values()):
-        raise ValueError("axes must map input names to non-empty 1-D arrays of values")
-    grids = np.meshgrid(*values.values(), indexing="ij")
-    e = solve(t, dict(zip(values, grids, strict=True)), params=params, loads=loads, criterion=criterion)
-    return WorkspaceMap(values, e, np.asarray(e.status) == Status.CONVERGED)
-
-
-def _modes(t: Tensegrity, q, lam, u, p, f, rods):
-    mass = lambda q, u, p: nodal.mass_matrix(t.layout, u, p, rods)  # noqa: E731
-    return vibrations.natural_modes(t.model, mass, q, lam, u, p, f)
-
-
-def modes(
-    t: Tensegrity, inputs=None, *, params=None, loads=None, rod_masses=None, criterion: str | None = None
-) -> vibrations.Modes:
-    """Small vibrations of a structure about its equilibria at ``inputs`` (as :func:`solve`): natural
-    frequencies and mode shapes (in q) from Z^T H Z v = omega^2 Z^T M Z v on the tangent space of the
-    bars and cables (:func:`tensejax.vibrations.natural_modes`), M from the node masses and, with
-    ``rod_masses`` (member name -> mass), members as uniform thin rods. M must be positive definite on
-    the tangent space (every moving node carries mass or is carried by a massive rod): elsewhere the
-    frequencies are NaN and the status INVALID_INPUT."""
-    rods = np.zeros(len(t.structure.members))
-    for name, m in (rod_masses or {}).items():
-        if not (np.isfinite(m) and m >= 0):
-            raise ValueError(f"rod mass of member {name!r} must be a finite mass >= 0, got {m}")
-        rods[t.structure.member(name)] = m
-    eq = solve(t, inputs, params=params, loads=loads, criterion=criterion)
-    e = eq.equilibrium
-    u, p, f, shape = _broadcast(t, e.rho, params, node_loads(t, loads))
-    rods = jnp.broadcast_to(jnp.asarray(rods), shape + rods.shape)
-    w2, shapes = map_points(Point(_modes, (t,)), (e.q, e.lam, e.rho, p, f, rods), shape)
-    ok = e.status == Status.CONVERGED
-    massive = jnp.all(jnp.isfinite(w2), axis=-1)
-    stable = ok & massive & jnp.all(w2 > 0, axis=-1)
-    omega = jnp.where(stable[..., None], jnp.sqrt(jnp.where(stable[..., None], w2, 1.0)), jnp.nan)
-    status = jnp.where(ok & ~massive, Status.INVALID_INPUT, jnp.where(ok & ~stable, Status.UNSTABLE, e.status))
-    return vibrations.Modes(
-        jnp.where(ok[..., None], w2, jnp.nan),
-        omega,
-        omega / (2 * np.pi),
-        jnp.where(stable[..., None, None], shapes, jnp.nan),
-        status.astype(jnp.int32),
-        e,
-    )

@@ -147,12 +147,11 @@ def analyse(x, setup: Setup, options: Options = OPTIONS):
     eq = solve(jnp.where(clear[..., None] > 0, rho, centre), params, options=options)
     ok = eq.status == Status.CONVERGED
     k = jnp.where(ok[..., None, None], stiffness.axis_stiffness(stiffness.compliance_at(eq, params), 1.0), FAILED)
-    w = clear
-    weights = jnp.broadcast_to(w[..., None, None], k.shape)
+    weights = jnp.broadcast_to(clear[..., None, None], k.shape)
     soft = jnp.vectorize(lambda v, c: soft_min(v, c, setup.tau), signature="(p,a,b),(p,a,b)->()")
-    log_s = jnp.where(jnp.sum(w, axis=-1) > 0, soft(jnp.log(k), weights), -jnp.inf)
+    log_s = jnp.where(jnp.sum(clear, axis=-1) > 0, soft(jnp.log(k), weights), -jnp.inf)
     failed = jnp.sum(~ok & (clear > 0), axis=-1)
-    return jnp.log(volume), log_s, failed, k, w
+    return jnp.log(volume), log_s, failed, k, clear
 
 
 def scalarised(log_v, log_s, weight, setup: Setup):
@@ -193,24 +192,24 @@ def ascend(x, weight, steps: int, setup: Setup, limits: Limits, *, step0: float 
     length per row: a trial x' = P(x + a g) (P the projection on the feasible set) is accepted when it
     gains at least 1e-4 g . (x' - x) (Armijo along the projected path); a grows by 1.5 after an accepted
     trial and halves after a rejected one. One batched evaluation per step. Returns the final rows, their
-    objectives and gradients, and each row's objective history."""
+    objectives, (log V_h, log S) and gradients, and each row's objective history."""
     x = np.array(x, dtype=float)
-    (f, *_), grad = _evaluate(x, weight, setup)
-    f, grad = np.array(f), np.array(grad)
+    (f, log_v, log_s, _), grad = _evaluate(x, weight, setup)
+    f, log_v, log_s, grad = (np.array(a) for a in (f, log_v, log_s, grad))
     a = np.full(len(x), step0)
     history = [f.copy()]
     for _ in range(steps):
         trial = feasible.project(x + a[:, None] * grad, constraints(limits))
-        (tf, *_), tg = _evaluate(trial, weight, setup)
-        tf, tg = np.asarray(tf), np.asarray(tg)
+        (tf, tv, ts, _), tg = _evaluate(trial, weight, setup)
+        tf, tv, ts, tg = (np.asarray(a) for a in (tf, tv, ts, tg))
         gain = np.sum(grad * (trial - x), axis=1)
         keep = np.isfinite(tf) & np.all(np.isfinite(tg), axis=1) & (tf >= f + 1e-4 * gain)
-        x[keep], f[keep], grad[keep] = trial[keep], tf[keep], tg[keep]
+        x[keep], f[keep], log_v[keep], log_s[keep], grad[keep] = trial[keep], tf[keep], tv[keep], ts[keep], tg[keep]
         a = np.where(keep, 1.5 * a, 0.5 * a)
         history.append(f.copy())
         if progress is not None:
             progress(1)
-    return x, f, grad, np.array(history)
+    return x, f, (log_v, log_s), grad, np.array(history)
 
 
 def optimise(weights, starts, steps: int, setup: Setup, limits: Limits, *, progress=None):
@@ -218,12 +217,12 @@ def optimise(weights, starts, steps: int, setup: Setup, limits: Limits, *, progr
     weight's worst row restarts from the best design any row has reached for that weight (the designs of
     neighbouring weights help each other across folds that block a path), and the rest of the steps.
     Returns the rows (weight index, start index; -1 for a restarted row), final designs, objectives,
-    gradients and each row's history."""
+    (log V_h, log S), gradients and each row's history."""
     weights = np.asarray(weights, dtype=float)
     starts = feasible.project(np.atleast_2d(starts), constraints(limits))
     rows = list(itertools.product(range(len(weights)), range(len(starts))))
     w = np.array([weights[i] for i, _ in rows])
-    x, f, _, first = ascend([starts[j] for _, j in rows], w, steps // 2, setup, limits, progress=progress)
+    x, f, _, _, first = ascend([starts[j] for _, j in rows], w, steps // 2, setup, limits, progress=progress)
     # every design reached, under every weight (batches of the rows' shape: nothing new to compile)
     f_all = np.stack([np.asarray(_evaluate(x, np.full(len(x), wi), setup)[0][0]) for wi in weights], axis=1)
     f_all = np.where(np.isfinite(f_all), f_all, -np.inf)
@@ -232,8 +231,8 @@ def optimise(weights, starts, steps: int, setup: Setup, limits: Limits, *, progr
         worst, donor = min(mine, key=lambda r: f[r]), int(np.argmax(f_all[:, i]))
         if f_all[donor, i] > f[worst] and donor not in mine:
             x[worst], rows[worst] = x[donor], (i, -1)
-    x, f, grad, second = ascend(x, w, steps - steps // 2, setup, limits, progress=progress)
-    return rows, x, f, grad, np.concatenate([first, second[1:]])
+    x, f, logs, grad, second = ascend(x, w, steps - steps // 2, setup, limits, progress=progress)
+    return rows, x, f, logs, grad, np.concatenate([first, second[1:]])
 
 
 def verify(x, setup: Setup, limits: Limits) -> list[dict]:
@@ -303,10 +302,8 @@ def pareto(
     if starts.shape[1:] != (5,) or not np.all(np.isfinite(starts)):
         raise ValueError(f"starts must be finite rows (K, K_base, L, rho_min, rho_max), got shape {starts.shape}")
     t0 = time.perf_counter()
-    rows, x, f, grad, history = optimise(weights, starts, steps, setup, limits, progress=progress)
+    rows, x, f, (log_v, log_s), grad, history = optimise(weights, starts, steps, setup, limits, progress=progress)
     w_rows = np.array([weights[i] for i, _ in rows])
-    (_, log_v, log_s, _), _ = _evaluate(x, w_rows, setup)
-    log_v, log_s = np.asarray(log_v), np.asarray(log_s)
     # which optima a fold holds: a step of 1e-3 up the gradient (projected) makes a usable point fold
     probe = feasible.project(
         x + 1e-3 * grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-300), constraints(limits)
@@ -320,14 +317,12 @@ def pareto(
             abs(f[r] - f[best]) <= 1e-3 * max(1.0, abs(f[best])) and np.allclose(x[r], x[best], rtol=1e-2, atol=1e-2)
             for r in mine
         )
+        volume, stiff = float(np.exp(log_v[best])), float(np.exp(log_s[best]))
         designs.append(
             {
                 "weight": float(w),
                 "variables": dict(zip(VARIABLES, x[best].tolist(), strict=True)),
-                "objectives": {
-                    "usable_volume": float(np.exp(log_v[best])),
-                    "min_stiffness": float(np.exp(log_s[best])),
-                },  # noqa: E501
+                "objectives": {"usable_volume": volume, "min_stiffness": stiff},
                 "start": rows[best][1],
                 "starts_agree": bool(agree),
                 "starts": [{"start": rows[r][1], "objective": float(f[r]), "variables": x[r].tolist()} for r in mine],

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import tensejax as tj
-from tensejax import stiffness, tensegrity
+from tensejax import analyses, stiffness, tensegrity
 from tensejax.cli import run
 from tensejax.mechanisms.nodal import StructureParams
 from tensejax.structure import Builder, from_dict
@@ -313,7 +313,7 @@ def test_workspace_map_is_the_actuator_workspace(pups3):
     """Unloaded, the description's workspace over (rho1, rho2) at rho3 = 2 is the closed-form actuator
     workspace S1 > 0 (Eq. 25): the input path leaves it where the equilibrium ceases to exist."""
     r = np.array([1.0, 1.4, 1.8, 2.2, 2.6, 3.0])
-    w = tensegrity.workspace_map(pups3, {"rho1": r, "rho2": r})
+    w = analyses.workspace_map(pups3, {"rho1": r, "rho2": r})
     rho = np.stack([*np.meshgrid(r, r, indexing="ij"), np.full((6, 6), 2.0)], axis=-1)
     s1 = np.asarray(jax.vmap(jax.vmap(tj.closed.S1, (0, None)), (0, None))(jnp.asarray(rho), 0.5**0.5))
     assert np.abs(s1).min() > 0.05  # no grid point on the boundary
@@ -328,11 +328,11 @@ def test_structure_modes_against_independent_models():
     """Small vibrations of structures: the spring column's one frequency is sqrt((k1 + k2) / m); the
     two-bar truss's (C on a circle about A) is E''(theta) / (m a^2) of its energy along the circle,
     by central differences in numpy."""
-    col = tensegrity.modes(tensegrity.prepare(spring_column()))
+    col = analyses.modes(tensegrity.prepare(spring_column()))
     assert int(col.status) == CONVERGED
     np.testing.assert_allclose(np.asarray(col.omega), [np.sqrt(3.0 / 0.1)], rtol=1e-10)
     t = tensegrity.prepare(two_bar())
-    r = tensegrity.modes(t)
+    r = analyses.modes(t)
     e = tensegrity.solve(t)
     c = np.asarray(e.nodes)[2]
     np.testing.assert_allclose(np.asarray(r.omega2), [two_bar_curvature(c, 1.4) / (0.1 * 1.4**2)], rtol=1e-6)
@@ -345,7 +345,7 @@ def test_allowable_forces_at_the_tripod_apex_match_hand_model(pups3):
 
     v1, v2 = loads.default_grid(6, 3)
     hand = loads.allowable_forces((2.0, 2.0, 2.0), v1=v1, v2=v2, f_max=5.0, resolution=1e-3)
-    ours = tensegrity.allowable_forces(pups3, "T", v1=v1, v2=v2, f_max=5.0, resolution=1e-3)
+    ours = analyses.allowable_forces(pups3, "T", v1=v1, v2=v2, f_max=5.0, resolution=1e-3)
     np.testing.assert_allclose(ours.max_force, hand.max_force, atol=2e-3)
     np.testing.assert_array_equal(ours.reason, hand.reason)
 

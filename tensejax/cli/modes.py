@@ -36,11 +36,11 @@ def modes_dict(r, position: str):
 
 def _cmd_structure_modes(args) -> int:
     """``tensejax modes --structure FILE``: the same keys for a described structure (node masses)."""
-    from .. import tensegrity
+    from .. import analyses
     from ..solution import Status
 
     t, inputs, loads = structure_from(args)
-    r = tensegrity.modes(t, inputs, loads=loads, criterion=args.criterion)
+    r = analyses.modes(t, inputs, loads=loads, criterion=args.criterion)
     if int(r.status) == Status.INVALID_INPUT and int(r.equilibrium.status) == Status.CONVERGED:
         raise InvalidInput(
             "small vibrations need mass on every moving node: give the description's 'masses' (without, the "
