@@ -19,8 +19,8 @@ from .solution import Status
 
 class Options(NamedTuple):
     """Solver options. The front ends (:func:`tensejax.solve`, :func:`tensejax.inverse`, the structures')
-    pass the numbers to the compiled solver as data (:func:`option_values`), so that solves with other
-    tolerances, increments or caps reuse one program; only ``criterion`` selects another program.
+    pass them to the compiled solver as data (:func:`option_values`), so that solves with another
+    criterion, tolerance, increment or cap reuse one program.
 
     tol: absolute tolerance on the infinity norm of the KKT residual (Eq. 14).
     increment_steps: Newton iterations allowed per continuation increment before it is halved.
@@ -49,16 +49,23 @@ NUMERIC_OPTIONS = tuple(f for f in Options._fields if f != "criterion")
 
 
 def option_values(opts: Options, shape: tuple[int, ...] = ()) -> np.ndarray:
-    """The numeric fields of ``opts`` (:data:`NUMERIC_OPTIONS`) as one float array, broadcast to
-    ``shape + (7,)``: one row per point of a batch, data to the compiled solver."""
-    values = np.array([getattr(opts, f) for f in NUMERIC_OPTIONS], dtype=float)
+    """``opts`` as one float array, broadcast to ``shape + (8,)`` (one row per point of a batch, data to
+    the compiled solver): the fields of :data:`NUMERIC_OPTIONS`, then 1 for the exact criterion, 0 for
+    the paper's."""
+    values = np.array([getattr(opts, f) for f in NUMERIC_OPTIONS] + [opts.criterion == "exact"], dtype=float)
     return np.broadcast_to(values, tuple(shape) + values.shape)
 
 
-def from_values(criterion: str, values) -> Options:
-    """The :class:`Options` of one point inside a program: ``criterion`` (static) and the numbers of
-    :func:`option_values` (traced); every solver step uses them in array arithmetic only."""
-    return Options(*(values[i] for i in range(len(NUMERIC_OPTIONS))), criterion=criterion)
+def from_values(values) -> Options:
+    """The :class:`Options` of one point inside a program, from :func:`option_values`: every field
+    traced, ``criterion`` as its flag (:func:`exact_criterion` reads either form)."""
+    return Options(*(values[i] for i in range(len(Options._fields))))
+
+
+def exact_criterion(criterion) -> bool | jax.Array:
+    """Whether loss of stability stops continuation: the criterion's name (``"exact"`` or ``"paper"``)
+    or, inside a program (:func:`from_values`), its flag."""
+    return criterion == "exact" if isinstance(criterion, str) else criterion > 0.5
 
 
 class _Trip(NamedTuple):
@@ -97,7 +104,7 @@ def first_increment(model: Model, inverse: bool, z0, theta0, theta1, opts: Optio
     fun = partial(kkt_residual, model, inverse)
     F0, J0, dF0 = linearise(model, inverse, z0, theta0, theta1, 0.0)
     ok = (jnp.max(jnp.abs(F0)) <= opts.tol) & (
-        point_status(model, inverse, opts.criterion, z0, theta0, J0) == Status.CONVERGED
+        point_status(model, inverse, exact_criterion(opts.criterion), z0, theta0, J0) == Status.CONVERGED
     )
     sol = lu_solve(J0, jnp.concatenate([jnp.eye(len(z0)), -dF0[:, None]], axis=1))
     zdot = sol[:, -1]
@@ -143,7 +150,7 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         dz, zdot = sol[:, 0], sol[:, 1]
         r = jnp.max(jnp.abs(F))
         conv = r <= opts.tol
-        check = point_status(model, inverse, opts.criterion, s.z, lerp(theta0, theta1, s.t_try), J)
+        check = point_status(model, inverse, exact_criterion(opts.criterion), s.z, lerp(theta0, theta1, s.t_try), J)
         jump = s.started & (jnp.max(jnp.abs(s.z[:n] - s.z_pred[:n])) > opts.max_correction)
         reason = jnp.where(jump, Status.JUMP, check)
         accept = conv & (reason == Status.CONVERGED)

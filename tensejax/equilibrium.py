@@ -14,7 +14,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from .continuation import Options, continuation
+from .continuation import Options, continuation, exact_criterion
 from .kkt import actuator_force, kkt_matrix, kkt_residual, lerp, multipliers, reduced_hessian_min_eig, split_unknowns
 from .linalg import linear_solve
 from .model import Model
@@ -91,7 +91,7 @@ def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options, a
     # one stability test for the status and for ``stable``: the smallest eigenvalue at the point returned
     # (a saddle that the paper's criterion accepted, or a rounding-level disagreement with the pivots)
     not_min = (status == Status.CONVERGED) & ~(eig > 0)
-    status = jnp.where(not_min, Status.SADDLE if opts.criterion == "paper" else Status.UNSTABLE, status)
+    status = jnp.where(not_min, jnp.where(exact_criterion(opts.criterion), Status.UNSTABLE, Status.SADDLE), status)
     force = actuator_force(model, q, lam, u, params_t, loads_t)
     info = model.describe(q, lam, u, params_t)
     keep = partial(jax.tree.map, lambda a: jnp.where(found, a, jnp.nan))

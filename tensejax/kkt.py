@@ -63,18 +63,16 @@ def multipliers(model: Model, q, u, params, loads):
     return lu_solve(A @ A.T, -(A @ g)[:, None])[:, 0]
 
 
-def point_status(model: Model, inverse: bool, criterion: str, z, theta, J):
-    """Status of a converged point: stability (exact criterion: the reduced Hessian is positive
-    definite) and the model's admissibility rule (for the 3-PUPS: cable tension lambda > 0, actuator
-    compression d eta/du > 0). J is the KKT matrix at z."""
+def point_status(model: Model, inverse: bool, exact, z, theta, J):
+    """Status of a converged point: stability (with ``exact``, a bool or a traced flag, the exact
+    criterion: the reduced Hessian is positive definite) and the model's admissibility rule (for the
+    3-PUPS: cable tension lambda > 0, actuator compression d eta/du > 0). J is the KKT matrix at z."""
     n, m = model.n_q, model.n_constraints
     q, lam, u = split_unknowns(model, z, theta, inverse)
     _, params, loads = theta
     status = model.admissible(lam, actuator_force(model, q, lam, u, params, loads))
-    if criterion == "exact":
-        stable = positive_definite(reduced_hessian(J[:n, :n], J[n : n + m, :n]))
-        status = jnp.where(stable, status, Status.UNSTABLE)
-    return status
+    stable = positive_definite(reduced_hessian(J[:n, :n], J[n : n + m, :n]))
+    return jnp.where(jnp.logical_and(exact, ~stable), Status.UNSTABLE, status)
 
 
 def lerp(a, b, t):

@@ -97,13 +97,13 @@ def finish(result: Equilibrium, throw: bool) -> Equilibrium:
     return result
 
 
-def _direct(criterion, rho, params, loads, start, values):
+def _direct(rho, params, loads, start, values):
     # start = rho (no start given) is a path of length zero: the same solve as without u_start, in one program
-    return solve_direct(MODEL, rho, params, loads, from_values(criterion, values), start)
+    return solve_direct(MODEL, rho, params, loads, from_values(values), start)
 
 
-def _inverse(criterion, x, params, loads, values):
-    return solve_inverse(MODEL, x, params, loads, from_values(criterion, values))
+def _inverse(x, params, loads, values):
+    return solve_inverse(MODEL, x, params, loads, from_values(values))
 
 
 def solve(
@@ -132,7 +132,7 @@ def solve(
     opts = solver_options(options, criterion=criterion, tol=tol)
     start = jnp.broadcast_to(jnp.asarray(rho if start is None else start, dtype=float), rho.shape)
     args = (rho, params, loads, start, option_values(opts, shape))
-    result = map_points(Point(_direct, (opts.criterion,)), args, shape, chunk)
+    result = map_points(Point(_direct), args, shape, chunk)
     return finish(result, throw)
 
 
@@ -154,4 +154,4 @@ def inverse(
     x, params, loads, shape = broadcast_points(x, "x", params, forces, tripod)
     opts = solver_options(options, criterion=criterion, tol=tol)
     args = (x, params, loads, option_values(opts, shape))
-    return finish(map_points(Point(_inverse, (opts.criterion,)), args, shape, chunk), throw)
+    return finish(map_points(Point(_inverse), args, shape, chunk), throw)

@@ -161,10 +161,10 @@ def _member_forces(t: Tensegrity, e: Equilibrium, params) -> jax.Array:
     return nodal.member_forces(t.layout, e.q, e.lam, e.rho, params)
 
 
-def _point(t: Tensegrity, criterion, inverse, nodes, target, p, f, values):
+def _point(t: Tensegrity, inverse, nodes, target, p, f, values):
     """One point: the equilibrium, every member's force and, with ``nodes`` (a tuple of node indices),
     the compliance of those nodes (3n x 3n, :func:`tensejax.stiffness.node_response`)."""
-    opts = from_values(criterion, values)
+    opts = from_values(values)
     if inverse:
         e = solve_inverse(t.model, target, p, f, opts, x_start=t.x_ref)
     else:
@@ -176,7 +176,7 @@ def _point(t: Tensegrity, criterion, inverse, nodes, target, p, f, values):
 
 
 def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, nodes=None):
-    point = Point(_point, (t, opts.criterion, inverse, nodes))
+    point = Point(_point, (t, inverse, nodes))
     args = (target, params, loads, option_values(opts, target.shape[:-1]))
     return map_points(point, args, target.shape[:-1], chunk)
 

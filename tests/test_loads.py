@@ -1,8 +1,8 @@
 """Allowable external force sets (Sec. 3.3): validated by fresh solves just below and above each limit,
 by the mechanism's symmetry, and by the physics of each limiting condition.
 
-All solves share one batch shape (12 x 4 = 48 directions) and the options ``allowable_forces`` uses, so
-each criterion compiles once.
+All solves share one batch shape (12 x 4 = 48 directions), so the solver compiles once (its options, the
+criterion included, are data to it).
 """
 
 import json
