@@ -161,24 +161,27 @@ def _member_forces(t: Tensegrity, e: Equilibrium, params) -> jax.Array:
     return nodal.member_forces(t.layout, e.q, e.lam, e.rho, params)
 
 
-def _point(t: Tensegrity, inverse, nodes, target, p, f, values):
-    """One point: the equilibrium, every member's force and, with ``nodes`` (a tuple of node indices),
-    the compliance of those nodes (3n x 3n, :func:`tensejax.stiffness.node_response`)."""
+def _point(t: Tensegrity, inverse, target, p, f, values):
+    """One point: the equilibrium and every member's force."""
     opts = from_values(values)
     if inverse:
         e = solve_inverse(t.model, target, p, f, opts, x_start=t.x_ref)
     else:
         e = solve_direct(t.model, target, p, f, opts, u_start=t.inputs)
-    p, f = detached_unless(jnp.isfinite(e.residual), (p, f))  # nothing found: no derivative either
-    node_map = lambda q, u: nodal.positions(t.layout, q)[np.asarray(nodes)].reshape(-1)  # noqa: E731
-    c = None if nodes is None else node_response(t.model, node_map, e.q, e.lam, e.rho, p, f)
-    return e, _member_forces(t, e, p), c
+    p = detached_unless(jnp.isfinite(e.residual), p)  # nothing found: no derivative either
+    return e, _member_forces(t, e, p)
 
 
-def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, nodes=None):
-    point = Point(_point, (t, inverse, nodes))
+def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse):
     args = (target, params, loads, option_values(opts, target.shape[:-1]))
-    return map_points(point, args, target.shape[:-1], chunk)
+    return map_points(Point(_point, (t, inverse)), args, target.shape[:-1], chunk)
+
+
+def _response(t: Tensegrity, nodes, q, lam, u, p, f, ok):
+    """The compliance of ``nodes`` (a tuple of node indices; 3n x 3n, :func:`tensejax.stiffness.node_response`)
+    at one equilibrium (q, lam); NaN (and no derivative) unless ``ok``."""
+    node_map = lambda q, u: nodal.positions(t.layout, q)[np.asarray(nodes)].reshape(-1)  # noqa: E731
+    return jnp.where(ok, node_response(t.model, node_map, q, lam, u, *detached_unless(ok, (p, f))), jnp.nan)
 
 
 def _result(t: Tensegrity, e: Equilibrium, forces) -> StructureEquilibrium:
@@ -226,7 +229,7 @@ def solve(
     require_reference(t)
     u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
     opts = solver_options(options, criterion=criterion, tol=tol)
-    e, forces, _ = _batched(t, u, params, loads, opts, chunk, False)
+    e, forces = _batched(t, u, params, loads, opts, chunk, False)
     return finish(_result(t, e, forces), throw)
 
 
@@ -255,7 +258,7 @@ def inverse(
     if x.ndim == 0 or x.shape[-1] != 3:
         raise ValueError(f"x must have shape (..., 3), got {x.shape}")
     x, params, loads, _ = broadcast(t, x, params, node_loads(t, loads))
-    e, forces, _ = _batched(t, x, params, loads, solver_options(options, criterion=criterion, tol=tol), chunk, True)
+    e, forces = _batched(t, x, params, loads, solver_options(options, criterion=criterion, tol=tol), chunk, True)
     return finish(_result(t, e, forces), throw)
 
 
@@ -287,9 +290,11 @@ def compliance(
     require_reference(t)
     names = [nodes] if isinstance(nodes, str) else list(nodes)
     index = tuple(t.structure.node(n) for n in names)
-    u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
-    e, forces, c = _batched(t, u, params, loads, solver_options(options), chunk, False, index)
-    c = jnp.where((e.status == Status.CONVERGED)[..., None, None], c, jnp.nan)
+    u, params, loads, shape = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
+    # the structure's solve program, then one small program for the response (none of the continuation)
+    e, forces = _batched(t, u, params, loads, solver_options(options), chunk, False)
+    args = (e.q, e.lam, e.rho, params, loads, e.status == Status.CONVERGED)
+    c = map_points(Point(_response, (t, index)), args, shape, chunk)
     blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)
     return NodeCompliance(c, blocks, e.status, _result(t, e, forces))
 

@@ -179,9 +179,6 @@ def _evaluate(x, weight, setup: Setup):
     return parts, grad
 
 
-@jit(static_argnums=1)
-def _analyse(x, setup: Setup):
-    return analyse(x, setup)
 
 
 # --- the front ------------------------------------------------------------------------------------
@@ -242,9 +239,11 @@ def verify(x, setup: Setup, limits: Limits) -> list[dict]:
     of 2 n - 1 points per side (the old points and the midpoints between them), where folds between the
     optimiser's grid points show (an optimum often lies against one)."""
     fine = setup._replace(dz=0.01)
-    log_v, log_s, failed, k, w = (np.asarray(a) for a in _analyse(jnp.asarray(x), fine))
+    # not under jit: the solves and compliances run in the engine's programs of a fixed chunk, which
+    # serve both grids and any number of designs
+    log_v, log_s, failed, k, w = (np.asarray(a) for a in analyse(jnp.asarray(x), fine))
     refined = fine._replace(grid=2 * setup.grid - 1)
-    _, log_s_refined, failed_refined, _, _ = (np.asarray(a) for a in _analyse(jnp.asarray(x), refined))
+    _, log_s_refined, failed_refined, _, _ = (np.asarray(a) for a in analyse(jnp.asarray(x), refined))
     out = []
     for i, xi in enumerate(x):
         r = workspace.Range(*xi[2:])
@@ -305,9 +304,8 @@ def pareto(
     rows, x, f, (log_v, log_s), grad, history = optimise(weights, starts, steps, setup, limits, progress=progress)
     w_rows = np.array([weights[i] for i, _ in rows])
     # which optima a fold holds: a step of 1e-3 up the gradient (projected) makes a usable point fold
-    probe = feasible.project(
-        x + 1e-3 * grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-300), constraints(limits)
-    )
+    unit = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-300)
+    probe = feasible.project(x + 1e-3 * unit, constraints(limits))
     folds = np.asarray(_evaluate(probe, w_rows, setup)[0][3]) > 0
     designs = []
     for i, w in enumerate(weights):
