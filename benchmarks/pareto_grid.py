@@ -16,7 +16,7 @@ import time
 import jax
 import numpy as np
 
-from tensejax import tradeoff
+from tensejax import front, tradeoff
 
 
 def main():
@@ -29,9 +29,9 @@ def main():
     finest = tradeoff.Setup(grid=max(args.grids))
     for n in args.grids:
         t = time.perf_counter()
-        r = tradeoff.pareto(args.weights, steps=args.steps, setup=tradeoff.Setup(grid=n))
+        r = front.pareto(args.weights, steps=args.steps, setup=tradeoff.Setup(grid=n))
         x = np.array([list(d["variables"].values()) for d in r["designs"]])
-        on_finest = tradeoff.verify(x, finest, tradeoff.Limits())
+        on_finest = front.verify(x, finest, tradeoff.Limits())
         out[f"grid_{n}"] = {
             "seconds": time.perf_counter() - t,
             "designs": [

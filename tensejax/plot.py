@@ -323,7 +323,7 @@ def design_history(result: dict):
 
 
 def pareto_front(result: dict):
-    """Usable workspace volume against the smallest stiffness over it (``tensejax.tradeoff.pareto``): the
+    """Usable workspace volume against the smallest stiffness over it (``tensejax.front.pareto``): the
     verified non-dominated designs joined in order, the dominated ones grey, each labelled L; [rho range]."""
     fig, ax = plt.subplots(figsize=(6.4, 4.6), constrained_layout=True)
     point = lambda d: (d["verification"]["usable_volume"], d["verification"]["min_stiffness"])  # noqa: E731

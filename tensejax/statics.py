@@ -12,7 +12,7 @@ import numpy as np
 
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
 from .continuation import Options, from_values, option_values
-from .equilibrium import solve_direct, solve_inverse
+from .equilibrium import detached_unless, implicit, solve_direct, solve_inverse
 from .mechanisms.pups3 import MODEL, Loads, Params
 from .solution import Equilibrium, Status
 
@@ -155,3 +155,26 @@ def inverse(
     opts = solver_options(options, criterion=criterion, tol=tol)
     args = (x, params, loads, option_values(opts, shape))
     return finish(map_points(Point(_inverse), args, shape, chunk), throw)
+
+
+def _reattach(inverse, point, params, loads, q, lam, u, ok):
+    theta = detached_unless(ok, (point, params, loads))  # a failed point carries no derivative
+    z = jnp.concatenate([q, lam] + ([u] if inverse else []))
+    z = detached_unless(ok, implicit(MODEL, inverse, jax.lax.stop_gradient(z), theta))  # and none out of it
+    n, m = MODEL.n_q, MODEL.n_constraints
+    return z[:n], z[n : n + m], z[n + m :] if inverse else point
+
+
+def differentiable(equilibrium: Equilibrium, points, params: Params = Params(), *, forces=None, tripod=None,
+                   inverse: bool = False) -> Equilibrium:  # fmt: skip
+    """Equilibria already solved (by :func:`solve`, or :func:`inverse` with ``inverse=True``, e.g. in the
+    engine's compiled chunks outside a transformation) at ``points`` (their rho, or poses x) under
+    ``params`` and loads, with ``q``, ``lam`` and ``rho`` differentiable again in points, params and loads:
+    the implicit function theorem at each equilibrium (Eq. 14; Eq. 16 for the inverse problem), one
+    linearisation per point under ``grad`` or ``jvp`` and none of the continuation. The other fields
+    carry no derivative; points whose status is not CONVERGED carry none at all."""
+    points, params, loads, shape = broadcast_points(points, "points", params, forces, tripod)
+    ok = equilibrium.status == Status.CONVERGED
+    args = (points, params, loads, equilibrium.q, equilibrium.lam, equilibrium.rho, ok)
+    q, lam, rho = map_points(Point(_reattach, (inverse,)), args, shape)
+    return equilibrium._replace(q=q, lam=lam, rho=rho)

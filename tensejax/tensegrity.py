@@ -11,6 +11,8 @@ paper's actuator-path continuation, Sec. 3.1), then ramps parameters and loads.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
 from typing import NamedTuple
 
 import jax
@@ -85,10 +87,17 @@ def _relax(model, q0, u, params, loads, ell, k, opts):
 
 def prepare(s, *, options: Options | None = None) -> Tensegrity:
     """Build the nodal model of ``s`` (a :class:`~tensejax.structure.Structure`, a description dict
-    or a path to a JSON file) and find its reference equilibrium from the drawing."""
+    or a path to a JSON file) and find its reference equilibrium from the drawing. An equal description
+    with equal options gives the same prepared structure (the last eight are kept), so that the
+    programs compiled for it serve every later analysis of it in the process."""
     if not isinstance(s, description.Structure):
         s = description.from_dict(s) if isinstance(s, dict) else description.load(s)
-    opts = options or Options()
+    return _prepared(json.dumps(s.to_dict()), options or Options())
+
+
+@functools.lru_cache(maxsize=8)
+def _prepared(text: str, opts: Options) -> Tensegrity:
+    s = description.from_dict(json.loads(text))
     lay = nodal.layout(s)
     params, loads, u = nodal.params_of(s), jnp.asarray(s.loads, dtype=float), nodal.inputs_of(s)
     ell, k = _scales(s)

@@ -13,16 +13,12 @@ singular boundary z = 0 (S1 = 0, Sec. 4.4), so the smallest stiffness over the w
 every design.
 
 Variables x = (K, K_base, L, rho_min, rho_max) with a linear feasible set A x <= b (:func:`constraints`).
-The Pareto front of (V_h, S) comes from a batch of weighted Chebyshev problems (:func:`scalarised`), one
-per weight w in (0, 1) and start: every (weight, start) pair is one row of one batch, all rows advanced
-together by projected gradient ascent (projection on the feasible set by Dykstra's alternating
-projections, exact for an intersection of half-spaces).
+The Pareto front of (V_h, S), from the weighted Chebyshev problems of :func:`scalarised`:
+:mod:`tensejax.front`.
 """
 
 from __future__ import annotations
 
-import itertools
-import time
 from typing import NamedTuple
 
 import jax
@@ -37,20 +33,10 @@ from .mechanisms import pups3_closed as closed
 from .mechanisms.pups3 import SQRT3, Params
 from .objectives import soft_min
 from .solution import Status
-from .statics import solve
+from .statics import differentiable, solve
 
 VARIABLES = ("K", "K_base", "L", "rho_min", "rho_max")
 PAPER = np.array([1.0, SQRT3 / 3.0, Params().L, 1.5, 3.0])  # the paper's springs, cable length and range
-# Starts spread over L and the spring split (the paper's design itself folds under gravity at 6 of the 15
-# grid points of its usable workspace): the paper's springs and L with a shorter range, a compact design with
-# longer cables, and soft base springs with short cables over the paper's range.
-STARTS = np.array(
-    [[1.0, SQRT3 / 3.0, Params().L, 1.25, 2.5], [1.0, SQRT3 / 3.0, 0.9, 1.2, 2.0], [1.35, 0.22, 0.5, 1.5, 3.0]]
-)
-# The optimiser's solves resolve a fold to 1e-2 of the gravity load (design.OPTIONS: 1e-4, ~220 trips
-# instead of ~120): whether the full load is reached is all the objective needs. Verification re-solves
-# with design.OPTIONS.
-FAST = OPTIONS._replace(min_increment=1e-2)
 # A point of the usable workspace whose equilibrium fails (it folds under gravity: the stiffness has gone
 # to zero on the way) counts with this stiffness: leaving it out would reward a design for failing there.
 FAILED = 1e-6
@@ -131,20 +117,27 @@ def _params(x, setup: Setup) -> Params:
     return Params(K=K, L=x[..., 2, None], m=setup.m, g=setup.g, base_ratio=x[..., 1, None] / K)
 
 
-def analyse(x, setup: Setup, options: Options = OPTIONS):
-    """(log V_h, log S, failed points, stiffness (..., n^3, 3, 3), weights (..., n^3)) of designs x (..., 5).
-    A failed equilibrium above the clearance counts with the stiffness ``FAILED`` (and is counted); a
-    design without a point above the clearance has log S = -inf."""
+@jit(static_argnums=1)
+def grid_points(x, setup: Setup):
+    """The inputs that :func:`analyse` solves for designs x (..., 5), (..., n^3, 3): the range grid, with
+    the range's centre in place of the points below the clearance (they do not count, and near S1 = 0
+    continuation takes hundreds of trips: a batch runs as long as its slowest point); their
+    parameters, and the grid's clearance weights (..., n^3)."""
+    rho = range_grid(x, setup.grid)
+    clear = clearance_weight(rho, jnp.broadcast_to(x[..., 2, None], rho.shape[:-1]), setup)
+    centre = jnp.broadcast_to(0.5 * (x[..., 3, None, None] + x[..., 4, None, None]), rho.shape)
+    return jnp.where(clear[..., None] > 0, rho, centre), _params(x, setup), clear
+
+
+def summary(x, setup: Setup, eq):
+    """:func:`analyse`'s results from the equilibria ``eq`` solved at :func:`grid_points` of x:
+    differentiable in x through each equilibrium by the implicit function theorem
+    (:func:`tensejax.statics.differentiable`), so that a gradient program holds no continuation."""
     z_to = float(np.ceil(setup.z_top / setup.dz) * setup.dz)
     vol = lambda v: workspace.volume_above(workspace.Range(v[2], v[3], v[4]), setup.clearance, dz=setup.dz, z_to=z_to)
     volume = jnp.vectorize(vol, signature="(5)->()")(x)
-    rho = range_grid(x, setup.grid)
-    clear = clearance_weight(rho, jnp.broadcast_to(x[..., 2, None], rho.shape[:-1]), setup)
-    # points below the clearance do not count: solve the range's centre there instead (near S1 = 0 the
-    # continuation takes hundreds of trips, and a batch runs as long as its slowest point)
-    centre = jnp.broadcast_to(0.5 * (x[..., 3, None, None] + x[..., 4, None, None]), rho.shape)
-    params = _params(x, setup)
-    eq = solve(jnp.where(clear[..., None] > 0, rho, centre), params, options=options)
+    rho, params, clear = grid_points(x, setup)
+    eq = differentiable(eq, rho, params)
     ok = eq.status == Status.CONVERGED
     k = jnp.where(ok[..., None, None], stiffness.axis_stiffness(stiffness.compliance_at(eq, params), 1.0), FAILED)
     weights = jnp.broadcast_to(clear[..., None, None], k.shape)
@@ -152,6 +145,18 @@ def analyse(x, setup: Setup, options: Options = OPTIONS):
     log_s = jnp.where(jnp.sum(clear, axis=-1) > 0, soft(jnp.log(k), weights), -jnp.inf)
     failed = jnp.sum(~ok & (clear > 0), axis=-1)
     return jnp.log(volume), log_s, failed, k, clear
+
+
+_summary = jit(summary, static_argnums=1)
+
+
+def analyse(x, setup: Setup, options: Options = OPTIONS):
+    """(log V_h, log S, failed points, stiffness (..., n^3, 3, 3), weights (..., n^3)) of designs x (..., 5).
+    A failed equilibrium above the clearance counts with the stiffness ``FAILED`` (and is counted); a
+    design without a point above the clearance has log S = -inf. The equilibria are solved in the
+    engine's chunked program (for concrete x: one compilation for any number of designs and grid)."""
+    rho, params, _ = grid_points(x, setup)
+    return _summary(x, setup, solve(rho, params, options=options))
 
 
 def scalarised(log_v, log_s, weight, setup: Setup):
@@ -162,201 +167,3 @@ def scalarised(log_v, log_s, weight, setup: Setup):
     a = (1 - weight) * (log_v - np.log(setup.volume_ref))
     b = weight * (log_s - np.log(setup.stiffness_ref))
     return -setup.tau * jnp.logaddexp(-a / setup.tau, -b / setup.tau)
-
-
-def _objective(x, weight, setup: Setup):
-    """The sum over rows of :func:`scalarised`, and the rows' parts (for ``jax.value_and_grad``)."""
-    log_v, log_s, failed, _, _ = analyse(x, setup, FAST)
-    f = scalarised(log_v, log_s, weight, setup)
-    return jnp.sum(jnp.where(jnp.isfinite(f), f, 0.0)), (f, log_v, log_s, failed)
-
-
-@jit(static_argnums=2)
-def _evaluate(x, weight, setup: Setup):
-    """Each row's weighted objective, its parts and its gradient (rows are independent, so the gradient of
-    the sum is the gradient of each row's objective)."""
-    (_, parts), grad = jax.value_and_grad(_objective, has_aux=True)(x, weight, setup)
-    return parts, grad
-
-
-
-
-# --- the front ------------------------------------------------------------------------------------
-
-
-def ascend(x, weight, steps: int, setup: Setup, limits: Limits, *, step0: float = 0.05, progress=None):
-    """Rows x (n, 5) with weights (n,), all advanced together by projected gradient ascent with a step
-    length per row: a trial x' = P(x + a g) (P the projection on the feasible set) is accepted when it
-    gains at least 1e-4 g . (x' - x) (Armijo along the projected path); a grows by 1.5 after an accepted
-    trial and halves after a rejected one. One batched evaluation per step. Returns the final rows, their
-    objectives, (log V_h, log S) and gradients, and each row's objective history."""
-    x = np.array(x, dtype=float)
-    (f, log_v, log_s, _), grad = _evaluate(x, weight, setup)
-    f, log_v, log_s, grad = (np.array(a) for a in (f, log_v, log_s, grad))
-    a = np.full(len(x), step0)
-    history = [f.copy()]
-    for _ in range(steps):
-        trial = feasible.project(x + a[:, None] * grad, constraints(limits))
-        (tf, tv, ts, _), tg = _evaluate(trial, weight, setup)
-        tf, tv, ts, tg = (np.asarray(a) for a in (tf, tv, ts, tg))
-        gain = np.sum(grad * (trial - x), axis=1)
-        keep = np.isfinite(tf) & np.all(np.isfinite(tg), axis=1) & (tf >= f + 1e-4 * gain)
-        x[keep], f[keep], log_v[keep], log_s[keep], grad[keep] = trial[keep], tf[keep], tv[keep], ts[keep], tg[keep]
-        a = np.where(keep, 1.5 * a, 0.5 * a)
-        history.append(f.copy())
-        if progress is not None:
-            progress(1)
-    return x, f, (log_v, log_s), grad, np.array(history)
-
-
-def optimise(weights, starts, steps: int, setup: Setup, limits: Limits, *, progress=None):
-    """Every (weight, start) pair as one row of one batch: ``steps // 2`` steps of :func:`ascend`; then each
-    weight's worst row restarts from the best design any row has reached for that weight (the designs of
-    neighbouring weights help each other across folds that block a path), and the rest of the steps.
-    Returns the rows (weight index, start index; -1 for a restarted row), final designs, objectives,
-    (log V_h, log S), gradients and each row's history."""
-    weights = np.asarray(weights, dtype=float)
-    starts = feasible.project(np.atleast_2d(starts), constraints(limits))
-    rows = list(itertools.product(range(len(weights)), range(len(starts))))
-    w = np.array([weights[i] for i, _ in rows])
-    x, f, _, _, first = ascend([starts[j] for _, j in rows], w, steps // 2, setup, limits, progress=progress)
-    # every design reached, under every weight (batches of the rows' shape: nothing new to compile)
-    f_all = np.stack([np.asarray(_evaluate(x, np.full(len(x), wi), setup)[0][0]) for wi in weights], axis=1)
-    f_all = np.where(np.isfinite(f_all), f_all, -np.inf)
-    for i in range(len(weights)):
-        mine = [r for r, (wi, _) in enumerate(rows) if wi == i]
-        worst, donor = min(mine, key=lambda r: f[r]), int(np.argmax(f_all[:, i]))
-        if f_all[donor, i] > f[worst] and donor not in mine:
-            x[worst], rows[worst] = x[donor], (i, -1)
-    x, f, logs, grad, second = ascend(x, w, steps - steps // 2, setup, limits, progress=progress)
-    return rows, x, f, logs, grad, np.concatenate([first, second[1:]])
-
-
-def verify(x, setup: Setup, limits: Limits) -> list[dict]:
-    """Re-solve designs x (n, 5) from scratch without differentiation and the full solver options: V_h
-    with slices of 0.01, the whole workspace's volume, S (soft) and the hard minimum over the grid points
-    above the clearance, failed points, each constraint; and S and the failed points on the refined grid
-    of 2 n - 1 points per side (the old points and the midpoints between them), where folds between the
-    optimiser's grid points show (an optimum often lies against one)."""
-    fine = setup._replace(dz=0.01)
-    # not under jit: the solves and compliances run in the engine's programs of a fixed chunk, which
-    # serve both grids and any number of designs
-    log_v, log_s, failed, k, w = (np.asarray(a) for a in analyse(jnp.asarray(x), fine))
-    refined = fine._replace(grid=2 * setup.grid - 1)
-    _, log_s_refined, failed_refined, _, _ = (np.asarray(a) for a in analyse(jnp.asarray(x), refined))
-    out = []
-    for i, xi in enumerate(x):
-        r = workspace.Range(*xi[2:])
-        cons = feasible.report(xi, constraints(limits))
-        out.append(
-            {
-                "usable_volume": float(np.exp(log_v[i])),
-                "volume": workspace.volume(r)["volume"],
-                "min_stiffness": float(np.exp(log_s[i])),
-                "min_stiffness_hard": float(k[i][w[i] > 0].min()) if np.any(w[i] > 0) else 0.0,
-                "failed_points": int(failed[i]),
-                "refined_grid": {
-                    "grid": refined.grid,
-                    "min_stiffness": float(np.exp(log_s_refined[i])),
-                    "failed_points": int(failed_refined[i]),
-                },
-                "constraints": cons,
-                "constraints_satisfied": all(c["satisfied"] for c in cons.values()),
-            }
-        )
-    return out
-
-
-def non_dominated(points: np.ndarray) -> np.ndarray:
-    """Mask of the rows of points (n, 2) that no other row beats in both (maximised) columns."""
-    p = np.asarray(points)
-    better = np.all(p[None, :, :] >= p[:, None, :], axis=-1) & np.any(p[None, :, :] > p[:, None, :], axis=-1)
-    return ~np.any(better, axis=1)
-
-
-def default_weights(n: int = 12) -> np.ndarray:
-    """n weights w of log S spread over [0.05, 0.95]."""
-    return np.linspace(0.05, 0.95, n)
-
-
-def pareto(
-    weights=None,
-    starts=None,
-    *,
-    steps: int = 40,
-    setup: Setup = Setup(),
-    limits: Limits = Limits(),
-    progress=None,
-) -> dict:
-    """The front of usable workspace volume against the smallest stiffness over it (the module docstring):
-    every weight from every start in one batch, the best start kept per weight, each kept design verified by
-    a fresh solve, its first-order conditions checked, the starts compared (``starts_agree``: objectives
-    within 1e-3 and designs within 1e-2), and the non-dominated designs sorted by volume; the dictionary
-    behind ``tensejax design --objective pareto --json``."""
-    setup = setup._replace(z_top=max(setup.z_top, limits.rho_hi + 1.0))
-    weights = default_weights() if weights is None else np.asarray(weights, dtype=float)
-    if weights.ndim != 1 or len(weights) < 1 or np.any((weights <= 0) | (weights >= 1)):
-        raise ValueError(f"weights must lie strictly between 0 and 1, got {weights}")
-    starts = STARTS if starts is None else np.atleast_2d(np.asarray(starts, dtype=float))
-    if starts.shape[1:] != (5,) or not np.all(np.isfinite(starts)):
-        raise ValueError(f"starts must be finite rows (K, K_base, L, rho_min, rho_max), got shape {starts.shape}")
-    t0 = time.perf_counter()
-    rows, x, f, (log_v, log_s), grad, history = optimise(weights, starts, steps, setup, limits, progress=progress)
-    w_rows = np.array([weights[i] for i, _ in rows])
-    # which optima a fold holds: a step of 1e-3 up the gradient (projected) makes a usable point fold
-    unit = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-300)
-    probe = feasible.project(x + 1e-3 * unit, constraints(limits))
-    folds = np.asarray(_evaluate(probe, w_rows, setup)[0][3]) > 0
-    designs = []
-    for i, w in enumerate(weights):
-        mine = [r for r, (wi, _) in enumerate(rows) if wi == i]
-        best = max(mine, key=lambda r: f[r] if np.isfinite(f[r]) else -np.inf)
-        agree = all(
-            abs(f[r] - f[best]) <= 1e-3 * max(1.0, abs(f[best])) and np.allclose(x[r], x[best], rtol=1e-2, atol=1e-2)
-            for r in mine
-        )
-        volume, stiff = float(np.exp(log_v[best])), float(np.exp(log_s[best]))
-        designs.append(
-            {
-                "weight": float(w),
-                "variables": dict(zip(VARIABLES, x[best].tolist(), strict=True)),
-                "objectives": {"usable_volume": volume, "min_stiffness": stiff},
-                "start": rows[best][1],
-                "starts_agree": bool(agree),
-                "starts": [{"start": rows[r][1], "objective": float(f[r]), "variables": x[r].tolist()} for r in mine],
-                "optimality": feasible.optimality(x[best], grad[best], constraints(limits))
-                | {"fold_limit_active": bool(folds[best])},
-                "history": history[:, best].tolist(),
-            }
-        )
-    checks = verify(np.array([list(d["variables"].values()) for d in designs]), setup, limits)
-    for d, c in zip(designs, checks, strict=True):
-        d["verification"] = c
-    objs = np.array([[d["verification"]["usable_volume"], d["verification"]["min_stiffness"]] for d in designs])
-    keep = non_dominated(objs)
-    front = []
-    for d, k in sorted(zip(designs, keep, strict=True), key=lambda p: p[0]["verification"]["usable_volume"]):
-        same = front and np.allclose(list(front[-1]["variables"].values()), list(d["variables"].values()), atol=1e-6)
-        if k and not same:  # weights that reach the same design count once
-            front.append(d)
-    s_front = [d["verification"]["min_stiffness"] for d in front]
-    return {
-        "objective": "pareto",
-        "question": "Which cable lengths, springs and actuator ranges trade the usable workspace (the Cartesian "
-        f"workspace above z = {setup.clearance:g}) against the smallest stiffness over it under gravity (m g = "
-        f"{setup.m * setup.g:.3g}), within the spring budget, the stroke rho_max <= {limits.stroke:g} rho_min and "
-        f"rho in [{limits.rho_lo:g}, {limits.rho_hi:g}]?",
-        "variables": list(VARIABLES),
-        "setup": setup._asdict(),
-        "limits": limits._asdict(),
-        "designs": designs,
-        "front": front,
-        "non_dominated": len(front),
-        "front_monotone": bool(np.all(np.diff(s_front) < 0)),
-        "starts_disagree": [d["weight"] for d in designs if not d["starts_agree"]],
-        "fold_between_grid_points": [d["weight"] for d in front if d["verification"]["refined_grid"]["failed_points"]],
-        "all_verified": all(
-            d["verification"]["constraints_satisfied"] and d["verification"]["failed_points"] == 0 for d in front
-        ),  # fmt: skip
-        "seconds": time.perf_counter() - t0,
-    }

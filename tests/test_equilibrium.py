@@ -304,6 +304,36 @@ def test_inverse_gradients():
     np.testing.assert_allclose(J0[:, :3], closed.jacobian_inverse(jnp.array(theta[:3]), L), atol=1e-10)
 
 
+def test_differentiable_reattaches_the_implicit_derivatives():
+    """Equilibria solved eagerly, made differentiable afterwards (statics.differentiable): d(q, lam)/d(rho, K)
+    and, for the inverse problem, d rho/d x, against central differences of fresh solves; a failed point
+    of the batch keeps every derivative finite (zero) and the others unchanged."""
+    from tensejax import statics
+
+    m = 0.02 / 9.81
+    rho = np.array([2.0, 2.1, 1.9])
+    eq = tj.solve(np.stack([rho, [9.0, 9.0, 0.1]]), tj.Params(m=m))  # the second point has no equilibrium
+    assert [tj.Status(int(s)) for s in eq.status] == [tj.Status.CONVERGED, tj.Status.OUTSIDE_WORKSPACE]
+
+    def qlam(theta):  # (rho, K) -> (q, lam) of the first point
+        r = jnp.stack([theta[:3], jnp.array([9.0, 9.0, 0.1])])
+        e = statics.differentiable(eq, r, tj.Params(K=theta[3], m=m))
+        return jnp.concatenate([e.q[0], e.lam[0]]), jnp.concatenate([e.q[1], e.lam[1]])
+
+    theta = np.append(rho, 1.0)
+    J, J_failed = tj.jit(jax.jacfwd(qlam))(jnp.asarray(theta))
+    fresh = lambda th: tj.solve(th[:, :3], tj.Params(K=th[:, 3], m=m))  # noqa: E731
+    fd = helpers.central_differences(lambda b: np.concatenate([fresh(b).q, fresh(b).lam], axis=1), theta, 1e-6)
+    np.testing.assert_allclose(np.asarray(J), fd, rtol=1e-6, atol=1e-7)
+    np.testing.assert_array_equal(np.asarray(J_failed), 0.0)
+
+    x = np.array([0.1, -0.2, 2.0])
+    inv = tj.inverse(x, tj.Params(m=m))
+    J_inv = tj.jit(jax.jacfwd(lambda x: statics.differentiable(inv, x, tj.Params(m=m), inverse=True).rho))(x)
+    fd_inv = helpers.central_differences(lambda b: tj.inverse(b, tj.Params(m=m)).rho, x, 1e-6)
+    np.testing.assert_allclose(np.asarray(J_inv), fd_inv, rtol=1e-6, atol=1e-7)
+
+
 # --- batches with bad points, folds, validation -----------------------------------------------------
 
 

@@ -35,6 +35,20 @@ def pups3():
     return t
 
 
+def test_prepare_reuses_an_equal_description(pups3):
+    """An equal description (a path, a name, a dict) is the same prepared structure, with its compiled
+    programs; a changed input or other options is prepared anew, at its own reference."""
+    assert tensegrity.prepare("pups3") is pups3
+    d = json.loads((EXAMPLES / "pups3.json").read_text())
+    assert tensegrity.prepare(d) is pups3
+    d["inputs"]["rho1"] = 2.1
+    other = tensegrity.prepare(d)
+    assert other is not pups3 and other.status == CONVERGED
+    np.testing.assert_allclose(np.asarray(other.inputs), [2.1, 2.0, 2.0])
+    assert not np.allclose(np.asarray(other.z_ref), np.asarray(pups3.z_ref))
+    assert tensegrity.prepare("pups3", options=tj.Options(tol=1e-11)) is not pups3
+
+
 def pups3_params(t, K, m):
     """The description's parameters for spring stiffness K (base springs sqrt(3)/3 K) and a mass m at
     every A_i and C_i (the statics of the sleeves and cores, DESIGN.md)."""

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from tensejax import feasible, tradeoff
+from tensejax import feasible, front, tradeoff
 from tensejax import workspace as ws
 from tensejax.cli import run
 
@@ -47,7 +47,7 @@ def test_projection_is_the_nearest_feasible_point():
     for xi, pi in zip(x, p, strict=True):
         ref = scipy.optimize.minimize(
             lambda y, xi=xi: np.sum((y - xi) ** 2),
-            x0=tradeoff.STARTS[0],
+            x0=front.STARTS[0],
             constraints={"type": "ineq", "fun": lambda y: b - A @ y},
             method="SLSQP",
             options={"ftol": 1e-14, "maxiter": 500},
@@ -65,39 +65,39 @@ def test_first_order_check_and_pareto_filter():
     outward = feasible.optimality(corner, np.array([0.0, 0.0, 1.0, 0.0, 0.0]), tradeoff.constraints(limits))
     assert outward["projected_gradient"] == pytest.approx(1.0)
     pts = np.array([[1.0, 5.0], [2.0, 4.0], [1.5, 3.0], [3.0, 1.0], [3.0, 0.5]])
-    np.testing.assert_array_equal(tradeoff.non_dominated(pts), [True, True, False, True, False])
+    np.testing.assert_array_equal(front.non_dominated(pts), [True, True, False, True, False])
 
 
 @pytest.fixture(scope="module")
-def front():
+def computed():
     setup = tradeoff.Setup(grid=2)
     # six weights from the three default starts and a grid of 2: the shapes of notebook 08 and of the CLI test
     # below, so that their compiled programs are shared (the persistent cache of the test session)
-    return setup, tradeoff.pareto(tradeoff.default_weights(6), steps=4, setup=setup)
+    return setup, front.pareto(front.default_weights(6), steps=4, setup=setup)
 
 
-def test_objective_gradient_matches_central_differences(front):
-    setup, _ = front
+def test_objective_gradient_matches_central_differences(computed):
+    setup, _ = computed
     x = feasible.project(
-        np.tile(tradeoff.STARTS, (6, 1)), tradeoff.constraints(tradeoff.Limits())
+        np.tile(front.STARTS, (6, 1)), tradeoff.constraints(tradeoff.Limits())
     )  # 18 rows, like the fixture's
     # off the slice heights: with a slice exactly at z = rho_min (1.25 here) the slice sum has a kink there
     # (an inner circle of radius 0 appears), where neither derivative is the one-sided difference quotient
     x[:, 3] += 0.0037
-    w = np.repeat(tradeoff.default_weights(6), 3)
-    (f, *_), grad = tradeoff._evaluate(x, w, setup)
+    w = np.repeat(front.default_weights(6), 3)
+    (f, *_), grad = front._evaluate(x, w, setup)
     for j in range(5):
         h = 1e-6
         plus, minus = x.copy(), x.copy()
         plus[:, j] += h
         minus[:, j] -= h
-        f_plus, f_minus = (np.asarray(tradeoff._evaluate(y, w, setup)[0][0]) for y in (plus, minus))
+        f_plus, f_minus = (np.asarray(front._evaluate(y, w, setup)[0][0]) for y in (plus, minus))
         fd = (f_plus - f_minus) / (2 * h)
         np.testing.assert_allclose(np.asarray(grad)[:, j], fd, rtol=1e-5, atol=1e-7)
 
 
-def test_front_designs_are_verified_non_dominated_and_monotone(front):
-    _, result = front
+def test_front_designs_are_verified_non_dominated_and_monotone(computed):
+    _, result = computed
     assert len(result["designs"]) == 6 and result["front"]
     for d in result["designs"]:
         v = d["verification"]
@@ -111,7 +111,7 @@ def test_front_designs_are_verified_non_dominated_and_monotone(front):
         assert v["min_stiffness_hard"] <= v["min_stiffness"] <= v["min_stiffness_hard"] * n**0.1 * (1 + 1e-12)
         assert all(h1 >= h0 - 1e-12 for h0, h1 in zip(d["history"], d["history"][1:], strict=False))  # ascent
     pts = np.array([[d["verification"]["usable_volume"], d["verification"]["min_stiffness"]] for d in result["front"]])
-    assert np.all(tradeoff.non_dominated(pts)) and np.all(np.diff(pts[:, 0]) > 0) and result["front_monotone"]
+    assert np.all(front.non_dominated(pts)) and np.all(np.diff(pts[:, 0]) > 0) and result["front_monotone"]
 
 
 def test_cli_pareto_json_and_invalid_input(capsys, tmp_path):

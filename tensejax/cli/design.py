@@ -42,7 +42,7 @@ def _cmd_design(args) -> int:
 
 
 def _pareto(args) -> int:
-    from .. import tradeoff
+    from .. import front, tradeoff
     from ..progress import Progress
 
     if args.grid is not None and args.grid < 2:
@@ -52,9 +52,9 @@ def _pareto(args) -> int:
     if args.weights < 2:
         raise InvalidInput("--weights must be >= 2")
     setup = tradeoff.Setup(clearance=args.clearance, grid=args.grid or tradeoff.Setup().grid)
-    weights = tradeoff.default_weights(args.weights)
+    weights = front.default_weights(args.weights)
     with Progress("design pareto", args.steps, delay=0.0) as bar:
-        result = tradeoff.pareto(weights, steps=args.steps, setup=setup, progress=bar.update)
+        result = front.pareto(weights, steps=args.steps, setup=setup, progress=bar.update)
     if args.plot:
         from .. import plot
 
