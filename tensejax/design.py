@@ -27,13 +27,11 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from . import stiffness
 from .batch import jit
 from .continuation import Options
 from .mechanisms.pups3 import SQRT3, Params
 from .mechanisms.pups3_closed import HOME
-from .objectives import PoseAnalysis, load_margin, pose_grid, smooth_min_stiffness, target_error
-from .solution import Status
+from .objectives import PoseAnalysis, load_margin, pose_analysis, pose_grid, smooth_min_stiffness, target_error
 from .statics import inverse
 
 OPTIONS = Options(tol=1e-12)  # tight: central differences of the objectives check the gradients to 1e-6
@@ -98,20 +96,13 @@ def constraint_report(design: Design, bounds: Bounds) -> dict:
 # --- building blocks ------------------------------------------------------------------------------
 
 
+_summary = jit(pose_analysis)
+
+
 def analyse(design: Design, poses, tripod, *, g: float = 9.81, options: Options = OPTIONS) -> PoseAnalysis:
     """Equilibria holding the effector at ``poses`` (N, 3) under gravity and the tripod forces (N, 3): the
-    inverse problem (Sec. 3.2), then the exact compliance there (``tensejax.stiffness``; an inverse
-    solution is the direct equilibrium for the actuator lengths it finds)."""
-    params = design.params(g)
-    eq = inverse(poses, params, tripod=tripod, options=options)
-    comp = stiffness.compliance_at(eq, params, tripod=tripod)
-    converged = eq.status == Status.CONVERGED
-    k = stiffness.axis_stiffness(comp, 1.0)
-    return PoseAnalysis(
-        stiffness=jnp.where(converged[..., None, None], k, 1.0),
-        margin=jnp.where(converged, eq.min_reduced_hessian_eig, 0.0),
-        converged=converged,
-    )
+    inverse problem (Sec. 3.2), then :func:`tensejax.objectives.pose_analysis`."""
+    return pose_analysis(design, poses, tripod, inverse(poses, design.params(g), tripod=tripod, options=options), g=g)
 
 
 # --- problems -------------------------------------------------------------------------------------
@@ -172,18 +163,20 @@ def problem(name: str = "stiffness", *, grid: int = 8, target=(0.5, 0.5, 2.4), l
 # --- evaluation, gradient check, optimisation, verification -----------------------------------------
 
 
-@jit
-def _analyse(design, poses, tripod):
-    return analyse(design, poses, tripod)
+def _solved(design, poses, tripod):  # in the engine's chunked program, whatever the number of poses
+    return inverse(poses, design.params(9.81), tripod=tripod, options=OPTIONS)
 
 
-@jit
 def _linearise(design, poses, tripod):
-    """The analysis and its pullback (a pytree, returned from jit); compiled once per pose-batch shape and
-    shared by every objective."""
+    """The analysis and its pullback (a pytree, returned from jit): one program per pose-batch shape, shared
+    by every objective, on the equilibria of :func:`_solved`."""
+    return _pullback(design, poses, tripod, _solved(design, poses, tripod))
 
+
+@jit
+def _pullback(design, poses, tripod, eq):
     def f(d):
-        a = analyse(d, poses, tripod)
+        a = pose_analysis(d, poses, tripod, eq)
         return (a.stiffness, a.margin), a.converged
 
     out, pullback, converged = jax.vjp(f, design, has_aux=True)
@@ -211,7 +204,8 @@ def evaluate(problem: Problem, design: Design):
 
 def analysis(problem: Problem, design: Design) -> PoseAnalysis:
     """The :class:`PoseAnalysis` of ``problem``'s poses at ``design``, solved without differentiation."""
-    return _analyse(_as_design(design), problem.poses, problem.tripod)
+    d = _as_design(design)
+    return _summary(d, problem.poses, problem.tripod, _solved(d, problem.poses, problem.tripod))
 
 
 def gradient_check(problem: Problem, design: Design, rel_step: float = 1e-4) -> dict:

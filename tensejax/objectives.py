@@ -1,8 +1,8 @@
 """What the design objectives read off the equilibria that hold the effector at a batch of poses
 (:class:`PoseAnalysis`: exact stiffness, Eq. 18 times K; stability margin, Sec. 4.8), and the objectives,
 pure functions of it: a smooth minimum of the stiffness, a target stiffness, the stability margin under a
-load. :func:`tensejax.design.analyse` computes the analysis for a design; :mod:`tensejax.tradeoff` uses
-the smooth minimum too.
+load. :func:`pose_analysis` computes the analysis from a design's equilibria (solved by
+:func:`tensejax.design.analyse`); :mod:`tensejax.tradeoff` uses the smooth minimum too.
 """
 
 from __future__ import annotations
@@ -11,6 +11,10 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+
+from . import stiffness
+from .solution import Status
+from .statics import differentiable
 
 
 def pose_grid(n: int = 8, half_width: float = 0.3, z: float = 2.0) -> jax.Array:
@@ -32,6 +36,23 @@ class PoseAnalysis(NamedTuple):
     stiffness: jax.Array
     margin: jax.Array
     converged: jax.Array
+
+
+def pose_analysis(design, poses, tripod, eq, *, g: float = 9.81) -> PoseAnalysis:
+    """The :class:`PoseAnalysis` of the inverse equilibria ``eq`` solved at ``poses`` (N, 3) for ``design``
+    (a :class:`tensejax.design.Design`) under gravity and the tripod forces (N, 3): the exact compliance
+    there (an inverse solution is the direct equilibrium for the actuator lengths it finds) and the
+    stability margin, differentiable in the design through each equilibrium
+    (:func:`tensejax.statics.differentiable`: a gradient program holds none of the continuation)."""
+    params = design.params(g)
+    eq = differentiable(eq, poses, params, tripod=tripod, inverse=True)
+    converged = eq.status == Status.CONVERGED
+    k = stiffness.axis_stiffness(stiffness.compliance_at(eq, params, tripod=tripod), 1.0)
+    return PoseAnalysis(
+        stiffness=jnp.where(converged[..., None, None], k, 1.0),
+        margin=jnp.where(converged, eq.min_reduced_hessian_eig, 0.0),
+        converged=converged,
+    )
 
 
 def soft_min(values, weights, tau: float):

@@ -13,6 +13,7 @@ import numpy as np
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
 from .continuation import Options, from_values, option_values
 from .equilibrium import detached_unless, implicit, solve_direct, solve_inverse
+from .kkt import kkt_matrix, reduced_hessian_min_eig
 from .mechanisms.pups3 import MODEL, Loads, Params
 from .solution import Equilibrium, Status
 
@@ -157,12 +158,14 @@ def inverse(
     return finish(map_points(Point(_inverse), args, shape, chunk), throw)
 
 
-def _reattach(inverse, point, params, loads, q, lam, u, ok):
+def _reattach(inverse, point, params, loads, q, lam, u, eig, ok):
     theta = detached_unless(ok, (point, params, loads))  # a failed point carries no derivative
     z = jnp.concatenate([q, lam] + ([u] if inverse else []))
     z = detached_unless(ok, implicit(MODEL, inverse, jax.lax.stop_gradient(z), theta))  # and none out of it
     n, m = MODEL.n_q, MODEL.n_constraints
-    return z[:n], z[n : n + m], z[n + m :] if inverse else point
+    q, lam, u = z[:n], z[n : n + m], z[n + m :] if inverse else point
+    _, J = kkt_matrix(MODEL, False, z[: n + m], (u, *theta[1:]))  # the margin again, from the root
+    return q, lam, u, jnp.where(ok, reduced_hessian_min_eig(J[:n, :n], J[n:, :n]), eig)
 
 
 def differentiable(equilibrium: Equilibrium, points, params: Params = Params(), *, forces=None, tripod=None,
@@ -171,10 +174,11 @@ def differentiable(equilibrium: Equilibrium, points, params: Params = Params(), 
     engine's compiled chunks outside a transformation) at ``points`` (their rho, or poses x) under
     ``params`` and loads, with ``q``, ``lam`` and ``rho`` differentiable again in points, params and loads:
     the implicit function theorem at each equilibrium (Eq. 14; Eq. 16 for the inverse problem), one
-    linearisation per point under ``grad`` or ``jvp`` and none of the continuation. The other fields
-    carry no derivative; points whose status is not CONVERGED carry none at all."""
+    linearisation per point under ``grad`` or ``jvp`` and none of the continuation; and
+    ``min_reduced_hessian_eig`` from the root's KKT matrix (a program that does not use it drops it). The
+    other fields carry no derivative; points whose status is not CONVERGED carry none at all."""
     points, params, loads, shape = broadcast_points(points, "points", params, forces, tripod)
-    ok = equilibrium.status == Status.CONVERGED
-    args = (points, params, loads, equilibrium.q, equilibrium.lam, equilibrium.rho, ok)
-    q, lam, rho = map_points(Point(_reattach, (inverse,)), args, shape)
-    return equilibrium._replace(q=q, lam=lam, rho=rho)
+    e, ok = equilibrium, equilibrium.status == Status.CONVERGED
+    args = (points, params, loads, e.q, e.lam, e.rho, e.min_reduced_hessian_eig, ok)
+    q, lam, rho, eig = map_points(Point(_reattach, (inverse,)), args, shape)
+    return e._replace(q=q, lam=lam, rho=rho, min_reduced_hessian_eig=eig)

@@ -25,7 +25,7 @@ REACHABLE = D.Design(K=0.8, K_base=0.7, L=0.85)  # a design inside the bounds wh
 
 @pytest.fixture(scope="module")
 def problems():
-    target = D._analyse(D._as_design(REACHABLE), D.problem("target").poses, D.problem("target").tripod)
+    target = D.analysis(D.problem("target"), REACHABLE)
     return {
         "stiffness": D.problem("stiffness", grid=1),
         "target": D.problem("target", target=tuple(np.asarray(target.stiffness[0, 0]).tolist())),
