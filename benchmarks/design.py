@@ -67,7 +67,6 @@ def main(argv=None) -> dict:
     g_imp, g_fd = np.array([float(x) for x in g_imp]), np.array([float(x) for x in g_fd])
     result = {
         "benchmark": "design step (value and gradient of the soft-min stiffness over a pose grid)",
-        "chunk": D.CHUNK,
         "grid": f"{args.grid}x{args.grid}",
         "poses": args.grid**2,
         "variables": list(p.free),
