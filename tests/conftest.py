@@ -1,10 +1,11 @@
 """Test-session set-up: float64 (importing tensejax) and one persistent XLA compilation cache for the
-session, in a new empty folder (so a run is as cold as on a fresh machine), shared by this process and
-every process it starts (notebook kernels, the command line, worker interpreters): a solver program
-compiled once is loaded back wherever it is needed again, also after :func:`_release_compiled_programs`.
-The tests of the cache itself point it at their own folders. Under pytest-xdist (``.ci/run`` runs two
-workers) each worker has a cache of its own: two processes writing and reading one folder at the same
-time could read an entry half written.
+session, in a new empty folder (so a run is as cold as on a fresh machine), shared by every process of
+the run: the pytest-xdist workers (pyproject ``addopts``: two), the notebook kernels, the command lines
+and worker interpreters they start. A solver program compiled once is loaded back wherever it is needed
+again, also after :func:`_release_compiled_programs`. JAX writes a cache entry in place, so a process
+could read an entry that another is still writing: the cache is given a size limit, which makes JAX take
+a file lock (``filelock``, a test dependency) around every read and write. The tests of the cache itself
+point it at their own folders.
 """
 
 import collections
@@ -14,7 +15,10 @@ import tempfile
 
 import pytest
 
-CACHE = tempfile.mkdtemp(prefix="tensejax-test-cache-")
+# the workers inherit the controller's folder through the environment
+CACHE = os.environ.setdefault("TENSEJAX_TEST_CACHE", tempfile.mkdtemp(prefix="tensejax-test-cache-"))
+CACHE_LIMIT = 2**36  # bytes; any limit turns on JAX's file lock (LRUCache), read by every process started
+os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"] = str(CACHE_LIMIT)
 os.environ.pop("TENSEJAX_NO_CACHE", None)
 os.environ["TENSEJAX_CACHE_DIR"] = os.environ["JAX_COMPILATION_CACHE_DIR"] = CACHE
 
@@ -35,6 +39,7 @@ os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {XLA_CPU_FLAGS}".s
 from tensejax.cache import enable_persistent_cache  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)  # set here too, not only as a side effect of importing tensejax
+jax.config.update("jax_compilation_cache_max_size", CACHE_LIMIT)
 assert enable_persistent_cache() == CACHE
 
 
@@ -58,9 +63,10 @@ jax.monitoring.register_event_duration_secs_listener(_on_event)
 
 
 def pytest_collection_modifyitems(session, config, items):
-    """The guides' Python blocks (tests/test_docs.py) run last: their examples use the shapes of the tests,
-    so their programs are loaded from the session's cache, compiled by the tests before them."""
-    items.sort(key=lambda item: item.nodeid.startswith("tests/test_docs.py::test_python_block_runs"))
+    """tests/test_docs.py (the guides' Python blocks) runs last: the examples use the shapes of the tests, so
+    their programs are loaded from the session's cache, compiled by the tests before them. The whole file
+    moves, so that pytest-xdist (``--dist loadfile --no-loadscope-reorder``) hands it out last too."""
+    items.sort(key=lambda item: item.nodeid.startswith("tests/test_docs.py::"))
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -77,7 +83,7 @@ def pytest_testnodedown(node, error):
 
 def pytest_terminal_summary(terminalreporter):
     total = sum(_spent.values(), collections.Counter())
-    terminalreporter.section("time spent compiling (this process)")
+    terminalreporter.section("time spent compiling (the pytest processes)")
     terminalreporter.write_line("  ".join(f"{k} {v:.0f} s" for k, v in sorted(total.items())))
     worst = sorted(_spent.items(), key=lambda kv: -sum(kv[1].values()))[:15]
     for test, c in worst:
@@ -114,5 +120,5 @@ def pytest_sessionfinish(session, exitstatus):
 
     if hasattr(session.config, "workeroutput"):  # a pytest-xdist worker: hand its figures to the controller
         session.config.workeroutput["compile_seconds"] = {test: dict(c) for test, c in _spent.items()}
-
-    shutil.rmtree(CACHE, ignore_errors=True)
+    else:  # the controller (or a run without workers) removes the shared cache
+        shutil.rmtree(CACHE, ignore_errors=True)

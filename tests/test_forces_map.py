@@ -12,7 +12,7 @@ import jax
 import numpy as np
 import pytest
 
-from tensejax import Params, inverse, jit
+from tensejax import Params, inverse, jit, statics
 from tensejax.cli import run
 from tensejax.limit import SMOOTH_LIMITS, limit_load
 from tensejax.loads import DOWN, allowable_forces
@@ -104,21 +104,24 @@ def test_cli_map_invalid_input_exits_2(argv, capsys):
 def test_payload_is_differentiable_in_L():
     """The payload at one pose as a smooth root (``limit_load``: Newton on the KKT system extended by the
     limiting condition, here a fold: the reduced Hessian's determinant), differentiated through the inverse
-    statics to the pose and jax.lax.custom_root, against central differences of the same root (h = 1e-5:
-    truncation ~h^2, the roots converged to ~1e-12). Its value lies in the bracket of allowable_forces."""
+    statics to the pose (solved eagerly, made differentiable by ``statics.differentiable``) and
+    jax.lax.custom_root, against central differences of the same root (h = 1e-5: truncation ~h^2, the roots
+    converged to ~1e-12). Its value lies in the bracket of allowable_forces."""
     x = np.array([1.1133576903, 0.0, Z])  # a pose of the 3 x 3 map; its payload limit is a fold
     rho = np.asarray(jax.vmap(closed.inverse, (0, None))(x[None], Params().L))[0]
     r = allowable_forces(rho, Params(), v1=[0.0], v2=[-np.pi / 2])
     reason, guess = int(r.status[0, 0]), float(r.max_force[0, 0])
     assert reason in SMOOTH_LIMITS
 
-    def payload(L):
+    def payload(L, pose):
         p = Params(L=L)
-        return limit_load(inverse(x, p).rho, p, DOWN, reason=reason, guess=guess)
+        rho = statics.differentiable(pose, x, p, inverse=True).rho
+        return limit_load(rho, p, DOWN, reason=reason, guess=guess)
 
     f = jit(jax.value_and_grad(payload))  # one program for the value and the derivative
+    at = lambda L: f(L, inverse(x, Params(L=L)))  # noqa: E731
     L0, h = 0.5**0.5, 1e-5
-    value, grad = (float(v) for v in f(L0))
+    value, grad = (float(v) for v in at(L0))
     assert guess <= value <= guess + RES
-    fd = (float(f(L0 + h)[0]) - float(f(L0 - h)[0])) / (2 * h)
+    fd = (float(at(L0 + h)[0]) - float(at(L0 - h)[0])) / (2 * h)
     assert grad == pytest.approx(fd, rel=1e-5)
