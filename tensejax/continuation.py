@@ -77,6 +77,7 @@ class _Trip(NamedTuple):
     t_try: jax.Array
     dt: jax.Array
     k: jax.Array  # Newton iterations in this increment
+    r: jax.Array  # the residual norm of the previous iterate in this increment (inf at its start)
     trips: jax.Array
     iterations: jax.Array
     status: jax.Array
@@ -138,9 +139,10 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
     iteration count, not products of nested maxima): Newton corrects the iterate at t_try; once
     converged, the point is accepted if it is near its tangent predictor (no jump) and admissible
     (stable for the exact criterion, cables taut, actuators compressed), and the increment doubles;
-    otherwise, or after ``increment_steps`` iterations, the increment halves, down to
-    ``min_increment``. Returns the last accepted equilibrium, its load factor, and why it stopped
-    when ``t < 1``.
+    otherwise, after ``increment_steps`` iterations, or as soon as Newton's residual grows from the third
+    iteration on (a monotonicity test: beyond a fold the iterates wander for all ``increment_steps``), the
+    increment halves, down to ``min_increment``. Returns the last accepted equilibrium, its load factor,
+    and why it stopped when ``t < 1``.
     """
     n = model.n_q
 
@@ -154,7 +156,10 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         jump = s.started & (jnp.max(jnp.abs(s.z[:n] - s.z_pred[:n])) > opts.max_correction)
         reason = jnp.where(jump, Status.JUMP, check)
         accept = conv & (reason == Status.CONVERGED)
-        fail = (conv & ~accept) | (~conv & ((s.k >= opts.increment_steps) | ~jnp.isfinite(r)))
+        # monotonicity test: from the third iteration of an increment on, a residual that grows means this
+        # increment will not converge (a predictor that does is in Newton's quadratic regime by then)
+        diverging = (s.k >= 3) & (r > s.r)
+        fail = (conv & ~accept) | (~conv & ((s.k >= opts.increment_steps) | ~jnp.isfinite(r) | diverging))
         fail_reason = jnp.where(conv, reason, jnp.where(s.started, Status.FOLD, Status.MAX_STEPS))
 
         t_acc = jnp.where(accept, s.t_try, s.t_acc)
@@ -179,6 +184,7 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
             t_try=jnp.where(new_increment, t_try, s.t_try),
             dt=dt,
             k=jnp.where(new_increment, 0, s.k + 1),
+            r=jnp.where(new_increment, jnp.inf, r),
             trips=s.trips + 1,
             iterations=s.iterations + jnp.where(new_increment, 0, 1),
             status=jnp.where(gave_up, fail_reason, jnp.where(finished, Status.CONVERGED, s.status)),
@@ -199,6 +205,7 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         t_try=jnp.where(ok, 1.0, zero),
         dt=jnp.ones(()),
         k=0,
+        r=jnp.asarray(jnp.inf),
         trips=0,
         iterations=jnp.where(ok, k, 0),
         status=jnp.asarray(Status.MAX_STEPS, jnp.int32),
