@@ -248,10 +248,14 @@ def test_a_corrupted_compilation_cache_falls_back_to_compiling(tmp_path):
 
 
 def test_cache_off_and_elsewhere(monkeypatch, tmp_path):
-    from tensejax.cache import enable_persistent_cache
+    from tensejax.cache import LOCKED_CACHE_BYTES, enable_persistent_cache
 
-    before = jax.config.jax_compilation_cache_dir
+    before, limit = jax.config.jax_compilation_cache_dir, jax.config.jax_compilation_cache_max_size
     try:
+        jax.config.update("jax_compilation_cache_max_size", -1)  # no limit set: filelock (a test dependency)
+        assert enable_persistent_cache() and jax.config.jax_compilation_cache_max_size == LOCKED_CACHE_BYTES
+        jax.config.update("jax_compilation_cache_max_size", 2**20)  # a limit of the user's own is kept
+        assert enable_persistent_cache() and jax.config.jax_compilation_cache_max_size == 2**20
         monkeypatch.setenv("TENSEJAX_NO_CACHE", "1")
         assert enable_persistent_cache() is None and jax.config.jax_compilation_cache_dir == before
         monkeypatch.delenv("TENSEJAX_NO_CACHE")
@@ -262,6 +266,7 @@ def test_cache_off_and_elsewhere(monkeypatch, tmp_path):
         assert enable_persistent_cache() is None
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
+        jax.config.update("jax_compilation_cache_max_size", limit)
 
 
 # --- several devices ------------------------------------------------------------------------------
