@@ -2,9 +2,11 @@
 model (tensejax.solve) in the same run, on the conditions of benchmarks/equilibrium.py: loaded direct
 solves (m g = 0.02 K) at the actuator lengths of random poses z = 2, |x|, |y| < 0.5 (Eqs. 26-28).
 
-The hand model starts from the closed form at each point; the description has no closed form and
-follows the straight input path from its reference equilibrium (rho = 2, 2, 2) to each point, then
-ramps gravity: two continuations per point instead of one.
+The hand model starts from the closed form at each point; the description has no closed form: each
+point follows the path of its inputs (and gravity) from the equilibrium at its anchor, the nearest node of
+a lattice through the reference rho = (2, 2, 2) (``tensegrity.starts``; the anchors are solved first, from
+the reference). For comparison the same batch also runs with every point starting at the reference
+(``anchor_spacing=None``, the straight path).
 
     python benchmarks/structures.py [--n 10000] [--repeat 3] [--out FILE]
 """
@@ -24,15 +26,19 @@ import tensejax as tj
 from tensejax import tensegrity
 
 
-def timed(fn, repeat):
-    t = time.perf_counter()
-    jax.block_until_ready(fn())
-    first = time.perf_counter() - t
-    best = np.inf
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t)
+def timed(fns, repeat):
+    """Each of ``fns``: its output, its best time over ``repeat`` calls and its first call. The calls
+    alternate between the functions, so that a slow spell of the machine falls on all of them."""
+    out, best, first = [None] * len(fns), [np.inf] * len(fns), [0.0] * len(fns)
+    for r in range(repeat + 1):
+        for i, fn in enumerate(fns):
+            t = time.perf_counter()
+            out[i] = jax.block_until_ready(fn())
+            dt = time.perf_counter() - t
+            if r == 0:
+                first[i] = dt
+            else:
+                best[i] = min(best[i], dt)
     return out, best, first
 
 
@@ -47,8 +53,13 @@ def main() -> None:
     t = tensegrity.prepare(pathlib.Path(tj.__file__).parent / "examples" / "pups3.json")
     heavy = np.array([n[0] in "AC" for n in t.structure.node_names], dtype=float)
     params = t.params._replace(mass=m * heavy)
-    hand, t_hand, c_hand = timed(lambda: tj.solve(rho, tj.Params(m=m)), a.repeat)
-    ours, t_ours, c_ours = timed(lambda: tensegrity.solve(t, rho, params=params), a.repeat)
+    runs = (
+        lambda: tj.solve(rho, tj.Params(m=m)),
+        lambda: tensegrity.solve(t, rho, params=params),
+        lambda: tensegrity.solve(t, rho, params=params, anchor_spacing=None),
+    )
+    (hand, ours, straight), (t_hand, t_ours, t_straight), (c_hand, c_ours, _) = timed(runs, a.repeat)
+    its = lambda e: np.asarray(e.iterations if hasattr(e, "iterations") else e.equilibrium.iterations)  # noqa: E731
     both = (np.asarray(hand.status) == 0) & (np.asarray(ours.status) == 0)
     emit(
         {
@@ -58,6 +69,12 @@ def main() -> None:
             "hand_model_per_s": a.n / t_hand,
             "description_per_s": a.n / t_ours,
             "ratio_description_to_hand": t_hand / t_ours,
+            "straight_path_per_s": a.n / t_straight,
+            "ratio_straight_to_hand": t_hand / t_straight,
+            "iterations_mean_max": {
+                k: [float(its(e).mean()), int(its(e).max())]
+                for k, e in (("hand_model", hand), ("description", ours), ("straight_path", straight))
+            },
             "first_call_s": {"hand_model": c_hand, "description": c_ours},
             "converged": {
                 "hand_model": int(np.sum(np.asarray(hand.status) == 0)),
@@ -65,6 +82,9 @@ def main() -> None:
             },
             "same_status_fraction": float(np.mean(np.asarray(hand.status) == np.asarray(ours.status))),
             "max_x_difference": float(np.max(np.abs(np.asarray(hand.x) - np.asarray(ours.output))[both])),
+            "max_x_difference_anchored_straight": float(
+                np.max(np.abs(np.asarray(straight.output) - np.asarray(ours.output))[both])
+            ),
             "max_residual": float(np.nanmax(np.asarray(ours.residual))),
         },
         a.out,

@@ -113,17 +113,20 @@ def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options, a
     )
 
 
-def solve_direct(model: Model, u, params, loads, opts: Options = Options(), u_start=None) -> Equilibrium:
+def solve_direct(
+    model: Model, u, params, loads, opts: Options = Options(), u_start=None, q_start=None
+) -> Equilibrium:
     """Direct static problem (Sec. 3.1) at one input u: minimise eta over q subject to phi = 0.
 
     Starts from the model's exact reference equilibrium at u and ramps gravity and loads, or, with
     ``u_start``, from the reference equilibrium at u_start along the straight path of the actuators
     (the paper's actuator-path continuation) and of the loads together; ``load_factor`` is then the
-    fraction of that path reached (``rho`` the inputs reached).
+    fraction of that path reached (``rho`` the inputs reached). ``q_start``, with ``u_start``, is that
+    equilibrium itself (one of the reference problem at u_start) in place of the model's warm start.
     """
     p0, l0 = model.reference(params, loads)
     u0 = u if u_start is None else u_start
-    q0, ok = model.warm_start(u0, params)
+    q0, ok = model.warm_start(u0, params) if q_start is None else (q_start, jnp.all(jnp.isfinite(q_start)))
     z0 = jnp.concatenate([q0, multipliers(model, q0, u0, p0, l0)])
     start = jnp.where(ok, Status.CONVERGED, Status.OUTSIDE_WORKSPACE)
     return _equilibrium(model, False, z0, start, (u, params, loads), opts, u_start)

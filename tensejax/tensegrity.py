@@ -170,20 +170,75 @@ def _member_forces(t: Tensegrity, e: Equilibrium, params) -> jax.Array:
     return nodal.member_forces(t.layout, e.q, e.lam, e.rho, params)
 
 
-def _point(t: Tensegrity, inverse, target, p, f, values):
-    """One point: the equilibrium and every member's force."""
+def _point(t: Tensegrity, inverse, target, p, f, values, u0, q0):
+    """One point: the equilibrium and every member's force; the direct problem starts from the
+    equilibrium q0 of the reference problem at inputs u0 (:func:`starts`)."""
     opts = from_values(values)
     if inverse:
         e = solve_inverse(t.model, target, p, f, opts, x_start=t.x_ref)
     else:
-        e = solve_direct(t.model, target, p, f, opts, u_start=t.inputs)
+        e = solve_direct(t.model, target, p, f, opts, u_start=u0, q_start=q0)
     p = detached_unless(jnp.isfinite(e.residual), p)  # nothing found: no derivative either
     return e, _member_forces(t, e, p)
 
 
-def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse):
-    args = (target, params, loads, option_values(opts, target.shape[:-1]))
-    return map_points(Point(_point, (t, inverse)), args, target.shape[:-1], chunk)
+def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, start=None):
+    shape = target.shape[:-1]
+    u0, q0 = _reference_starts(t, shape) if start is None else start
+    args = (target, params, loads, option_values(opts, shape), u0, q0)
+    return map_points(Point(_point, (t, inverse)), args, shape, chunk)
+
+
+def _reference_starts(t: Tensegrity, shape):
+    n = t.model.n_q
+    return jnp.broadcast_to(t.inputs, shape + t.inputs.shape), jnp.broadcast_to(t.z_ref[:n], shape + (n,))
+
+
+ANCHOR_SPACING = 0.0625
+"""Default spacing of the anchor lattice of :func:`starts`, relative to each reference input."""
+
+
+def starts(t: Tensegrity, u, opts: Options, chunk: int = DEFAULT_CHUNK, spacing: float | None = ANCHOR_SPACING):
+    """Where the continuation of each point of a batch of inputs u (..., n_inputs) starts: (u0, q0), an
+    equilibrium q0 of the reference problem (the described parameters and loads) at inputs u0.
+
+    The inputs are rounded to the nearest node of a lattice through the reference inputs, of spacing
+    ``spacing`` times each reference input (``spacing`` itself where that input is 0). A point whose
+    node is the reference, or that lies on its node (to 1e-6 of the spacing, as the points of a grid
+    aligned with the lattice do), starts at the reference; the others start from the equilibrium at
+    their node (an *anchor*), which is solved first, once per node, by continuation from the reference.
+    Each point's path is then reference -> its node -> its inputs: a function of its own inputs only,
+    whatever else the batch holds, and short, so that most points need one increment. An anchor that
+    fails sends its points back to the reference (the straight path). ``spacing=None``: every point starts at the
+    reference. Under a transformation (jit, grad, vmap of traced inputs) the nodes are unknown until the
+    program runs, so every point starts at the reference; where the equilibrium branch is unique, both
+    paths reach the same equilibrium (to the tolerance)."""
+    shape = u.shape[:-1]
+    u0, q0 = _reference_starts(t, shape)
+    if spacing is None or not t.inputs.size or isinstance(u, jax.core.Tracer) or not u.size:
+        return u0, q0
+    if not (np.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"anchor spacing must be finite and > 0 (or None), got {spacing}")
+    ref = np.asarray(t.inputs)
+    h = spacing * np.where(ref != 0, np.abs(ref), 1.0)
+    flat = np.asarray(u).reshape(-1, ref.size)
+    offset = np.where(np.isfinite(flat), (flat - ref) / h, 0.0)
+    node = np.rint(offset)
+    # a point on its node (to 1e-6 of the spacing) gains nothing from an anchor: the straight path
+    node[np.all(np.abs(offset - node) <= 1e-6, axis=1)] = 0.0
+    nodes, which = np.unique(node, axis=0, return_inverse=True)
+    far = np.flatnonzero(np.any(nodes != 0, axis=1))
+    if not far.size:
+        return u0, q0
+    at = ref + nodes[far] * h
+    e, _ = _batched(t, jnp.asarray(at), *broadcast(t, jnp.asarray(at), None, t.loads)[1:3], opts, chunk, False)
+    found = (np.asarray(e.status) == Status.CONVERGED)[:, None]
+    table_u = np.broadcast_to(ref, nodes.shape).copy()
+    table_q = np.broadcast_to(np.asarray(t.z_ref[: t.model.n_q]), (len(nodes), t.model.n_q)).copy()
+    table_u[far] = np.where(found, at, ref)
+    table_q[far] = np.where(found, np.asarray(e.q), table_q[far])
+    which = which.reshape(-1)
+    return (jnp.asarray(table_u[which].reshape(u0.shape)), jnp.asarray(table_q[which].reshape(q0.shape)))
 
 
 def _response(t: Tensegrity, nodes, q, lam, u, p, f, ok):
@@ -230,15 +285,18 @@ def solve(
     options: Options | None = None,
     chunk: int = DEFAULT_CHUNK,
     throw: bool = False,
+    anchor_spacing: float | None = ANCHOR_SPACING,
 ) -> StructureEquilibrium:
     """The equilibria of structure ``t`` at ``inputs`` (..., n_inputs) or a dict name -> value(s),
     under ``params`` (a :class:`StructureParams`, default the described ones) and node ``loads``
     (..., N, 3) or a dict node -> force (default the described ones). Any leading batch shape;
-    a status per point. Differentiable (forward and reverse) in inputs, every params leaf and loads."""
+    a status per point. Each point's continuation starts from the anchor of its inputs
+    (:func:`starts`, ``anchor_spacing``). Differentiable (forward and reverse) in inputs, every params
+    leaf and loads."""
     require_reference(t)
     u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
     opts = solver_options(options, criterion=criterion, tol=tol)
-    e, forces = _batched(t, u, params, loads, opts, chunk, False)
+    e, forces = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk, anchor_spacing))
     return finish(_result(t, e, forces), throw)
 
 
@@ -301,7 +359,8 @@ def compliance(
     index = tuple(t.structure.node(n) for n in names)
     u, params, loads, shape = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
     # the structure's solve program, then one small program for the response (none of the continuation)
-    e, forces = _batched(t, u, params, loads, solver_options(options), chunk, False)
+    opts = solver_options(options)
+    e, forces = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk))
     args = (e.q, e.lam, e.rho, params, loads, e.status == Status.CONVERGED)
     c = map_points(Point(_response, (t, index)), args, shape, chunk)
     blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)

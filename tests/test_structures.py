@@ -99,6 +99,33 @@ def test_pups3_description_matches_hand_model(pups3):
     np.testing.assert_array_equal(np.asarray(e.stable), np.asarray(h.stable))
 
 
+def test_anchored_starts_reach_the_straight_paths_equilibria(pups3):
+    """Starting each point from the anchor of its inputs (the default) gives the equilibria of the straight
+    path from the reference (``anchor_spacing=None``) under gravity and tripod loads; a point's result does
+    not depend on the rest of the batch; a non-finite or unreachable input spoils no other point."""
+    rng = np.random.default_rng(2)
+    rho, f = random_loaded(rng, N)
+    rho = np.concatenate([[[np.nan, 2.0, 2.0], [6.0, 1.0, 1.0]], rho[2:]])  # invalid, outside the workspace
+    loads = np.zeros((N,) + pups3.loads.shape)
+    loads[:, pups3.structure.node("T")] = f
+    params = pups3_params(pups3, 1.0, 0.02 / G)
+    u0 = np.asarray(tensegrity.starts(pups3, jnp.asarray(rho), tj.Options())[0])
+    assert np.all(u0[0] == np.asarray(pups3.inputs)) and len(np.unique(u0, axis=0)) > 10
+    ours = tensegrity.solve(pups3, rho, params=params, loads=loads)
+    straight = tensegrity.solve(pups3, rho, params=params, loads=loads, anchor_spacing=None)
+    status = np.asarray(ours.status)
+    np.testing.assert_array_equal(status, np.asarray(straight.status))
+    assert status[0] == tj.Status.INVALID_INPUT and status[1] != CONVERGED
+    ok = status == CONVERGED
+    assert ok.mean() > 0.9
+    for a, b in ((ours.output, straight.output), (ours.member_force, straight.member_force)):
+        np.testing.assert_allclose(np.asarray(a)[ok], np.asarray(b)[ok], atol=1e-9)
+    alone = tensegrity.solve(pups3, rho[2:7], params=params, loads=loads[2:7])  # other anchors in the batch
+    np.testing.assert_allclose(np.asarray(alone.output), np.asarray(ours.output)[2:7], rtol=0, atol=1e-13)
+    with pytest.raises(ValueError, match="anchor spacing"):
+        tensegrity.solve(pups3, rho[2:4], anchor_spacing=-1.0)
+
+
 def test_pups3_gradients_match_hand_model(pups3):
     """d x / d (rho, K) through the description's solve equals the hand model's (both by implicit
     differentiation, in different coordinates) under gravity."""
