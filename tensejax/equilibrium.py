@@ -113,9 +113,7 @@ def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options, a
     )
 
 
-def solve_direct(
-    model: Model, u, params, loads, opts: Options = Options(), u_start=None, q_start=None
-) -> Equilibrium:
+def solve_direct(model: Model, u, params, loads, opts: Options = Options(), u_start=None, q_start=None) -> Equilibrium:
     """Direct static problem (Sec. 3.1) at one input u: minimise eta over q subject to phi = 0.
 
     Starts from the model's exact reference equilibrium at u and ramps gravity and loads, or, with

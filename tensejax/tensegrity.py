@@ -4,8 +4,9 @@ like the 3-PUPS front end (:mod:`tensejax.statics`), on the nodal model (:mod:`t
 :mod:`tensejax.analyses` builds the allowable forces, workspace maps and vibrations on them.
 
 ``prepare(structure)`` finds the reference equilibrium from the drawing (:func:`tensejax.relax.relax`);
-every other solve starts there and follows the straight input path to the requested inputs (the
-paper's actuator-path continuation, Sec. 3.1), then ramps parameters and loads.
+every other solve follows the straight path of the inputs, parameters and loads (the paper's
+actuator-path continuation, Sec. 3.1) from there or, for a batch, from the equilibrium at the nearest
+node of a lattice of inputs around it (:func:`starts`).
 """
 
 from __future__ import annotations
