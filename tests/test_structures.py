@@ -104,9 +104,10 @@ def test_anchored_starts_reach_the_straight_paths_equilibria(pups3):
     path from the reference (``anchor_spacing=None``) under gravity and tripod loads; a point's result does
     not depend on the rest of the batch; a non-finite or unreachable input spoils no other point."""
     rng = np.random.default_rng(2)
-    rho, f = random_loaded(rng, N)
+    n = 256  # one chunk: a lane that folds sets its time
+    rho, f = random_loaded(rng, n)
     rho = np.concatenate([[[np.nan, 2.0, 2.0], [6.0, 1.0, 1.0]], rho[2:]])  # invalid, outside the workspace
-    loads = np.zeros((N,) + pups3.loads.shape)
+    loads = np.zeros((n,) + pups3.loads.shape)
     loads[:, pups3.structure.node("T")] = f
     params = pups3_params(pups3, 1.0, 0.02 / G)
     u0 = np.asarray(tensegrity.starts(pups3, jnp.asarray(rho), tj.Options())[0])
