@@ -4,6 +4,7 @@ Broyden corrector for the whole load at once, then damped Newton with adaptive i
 
 from __future__ import annotations
 
+import math
 from functools import partial
 from typing import NamedTuple
 
@@ -11,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .batch import Point, map_points
 from .kkt import kkt_residual, lerp, linearise, point_status
 from .linalg import lu_solve
 from .model import Model
@@ -33,6 +35,10 @@ class Options(NamedTuple):
         increment (:func:`first_increment`); a point it does not settle goes through adaptive continuation.
     criterion: ``"exact"`` stops continuation where the reduced Hessian loses definiteness;
         ``"paper"`` only where Newton fails or jumps (Sec. 3.3, condition 3).
+    first_pass_trips: a batch runs first with its trips capped at this many, then again, in chunks of
+        their own, for the points that reached the cap (:func:`map_solves`): a chunk runs as long as its
+        slowest lane, so the few that fold no longer hold up the rest. The results are those of one pass;
+        0 runs one pass (a search that takes every point to its limit, where most points would run twice).
     """
 
     tol: float = 1e-10
@@ -43,9 +49,11 @@ class Options(NamedTuple):
     max_trips: int = 400
     broyden_steps: int = 16
     criterion: str = "exact"
+    first_pass_trips: int = 32
 
 
-NUMERIC_OPTIONS = tuple(f for f in Options._fields if f != "criterion")
+NUMERIC_OPTIONS = tuple(f for f in Options._fields if f not in ("criterion", "first_pass_trips"))
+"""The fields each point's program reads, as data (:func:`option_values`)."""
 
 
 def option_values(opts: Options, shape: tuple[int, ...] = ()) -> np.ndarray:
@@ -57,9 +65,38 @@ def option_values(opts: Options, shape: tuple[int, ...] = ()) -> np.ndarray:
 
 
 def from_values(values) -> Options:
-    """The :class:`Options` of one point inside a program, from :func:`option_values`: every field
-    traced, ``criterion`` as its flag (:func:`exact_criterion` reads either form)."""
-    return Options(*(values[i] for i in range(len(Options._fields))))
+    """The :class:`Options` of one point inside a program, from :func:`option_values`: every field of
+    :data:`NUMERIC_OPTIONS` traced, ``criterion`` as its flag (:func:`exact_criterion` reads either form)."""
+    return Options(**{f: values[i] for i, f in enumerate(NUMERIC_OPTIONS)}, criterion=values[len(NUMERIC_OPTIONS)])
+
+
+def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, opts: Options, status_of):
+    """:func:`~tensejax.batch.map_points` of a solver's per-point function ``point(*args, values)`` (values:
+    :func:`option_values` of ``opts``) in two passes: every point with its trips capped at
+    ``opts.first_pass_trips``, then the points whose status (``status_of(output)``) is MAX_TRIPS again with
+    ``opts.max_trips``, gathered into chunks of their own, and their outputs put back in place. Each lane of
+    a chunk computes its own point alone, and a cap only ends a lane's loop sooner, so the outputs are those
+    of a single pass. One pass where the cap does not apply (0, or not below ``max_trips``), for an empty
+    batch and under a transformation (the statuses are only known when the program runs)."""
+    values = option_values(opts, shape)
+    cap = int(opts.first_pass_trips)
+    traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(args))
+    if traced or not 0 < cap < opts.max_trips or not math.prod(shape):
+        return map_points(point, (*args, values), shape, chunk)
+    out = map_points(point, (*args, option_values(opts._replace(max_trips=cap), shape)), shape, chunk)
+    n = math.prod(shape)
+    again = np.flatnonzero(np.asarray(status_of(out)).reshape(n) == Status.MAX_TRIPS)
+    if not again.size:
+        return out
+    points = lambda a: a.reshape((n,) + a.shape[len(shape) :])  # noqa: E731  (the batch as one axis)
+    rest = map_points(point, jax.tree.map(lambda a: points(np.asarray(a))[again], (*args, values)), again.shape, chunk)
+
+    def put(a, b):
+        a = np.array(a)
+        points(a)[again] = np.asarray(b)
+        return jnp.asarray(a)
+
+    return jax.tree.map(put, out, rest)
 
 
 def exact_criterion(criterion) -> bool | jax.Array:

@@ -50,7 +50,7 @@ def continuation_options(criterion: str, f_max: float, resolution: float, gravit
     """Solver options of :func:`allowable_forces`. Without gravity the smallest load-factor increment
     brackets the limit to ``resolution``: continuation stops with the limit in (t, t + dt) f_max,
     dt < 2 min_increment (see :func:`tensejax.continuation.continuation`)."""
-    opts = Options(criterion=criterion, max_correction=MAX_CORRECTION)
+    opts = Options(criterion=criterion, max_correction=MAX_CORRECTION, first_pass_trips=0)
     return opts if gravity else opts._replace(min_increment=resolution / (2.0 * f_max))
 
 

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
-from .continuation import Options, from_values, option_values
+from .continuation import Options, from_values, map_solves
 from .equilibrium import detached_unless, implicit, solve_direct, solve_inverse
 from .kkt import kkt_matrix, reduced_hessian_min_eig
 from .mechanisms.pups3 import MODEL, Loads, Params
@@ -107,6 +107,10 @@ def _inverse(x, params, loads, values):
     return solve_inverse(MODEL, x, params, loads, from_values(values))
 
 
+def _status(e: Equilibrium):
+    return e.status
+
+
 def solve(
     rho,
     params: Params = Params(),
@@ -132,8 +136,7 @@ def solve(
     rho, params, loads, shape = broadcast_points(rho, "rho", params, forces, tripod)
     opts = solver_options(options, criterion=criterion, tol=tol)
     start = jnp.broadcast_to(jnp.asarray(rho if start is None else start, dtype=float), rho.shape)
-    args = (rho, params, loads, start, option_values(opts, shape))
-    result = map_points(Point(_direct), args, shape, chunk)
+    result = map_solves(Point(_direct), (rho, params, loads, start), shape, chunk, opts, _status)
     return finish(result, throw)
 
 
@@ -154,8 +157,7 @@ def inverse(
     _refuse_traced_throw(throw, x, params, forces, tripod)  # before tracing the solver
     x, params, loads, shape = broadcast_points(x, "x", params, forces, tripod)
     opts = solver_options(options, criterion=criterion, tol=tol)
-    args = (x, params, loads, option_values(opts, shape))
-    return finish(map_points(Point(_inverse), args, shape, chunk), throw)
+    return finish(map_solves(Point(_inverse), (x, params, loads), shape, chunk, opts, _status), throw)
 
 
 def _reattach(inverse, point, params, loads, q, lam, u, eig, ok):

@@ -22,7 +22,7 @@ import numpy as np
 
 from . import structure as description
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, jit, map_points
-from .continuation import Options, from_values, option_values
+from .continuation import Options, from_values, map_solves
 from .equilibrium import detached_unless, solve_direct, solve_inverse
 from .kkt import kkt_residual, reduced_hessian_min_eig
 from .mechanisms import nodal
@@ -171,7 +171,7 @@ def _member_forces(t: Tensegrity, e: Equilibrium, params) -> jax.Array:
     return nodal.member_forces(t.layout, e.q, e.lam, e.rho, params)
 
 
-def _point(t: Tensegrity, inverse, target, p, f, values, u0, q0):
+def _point(t: Tensegrity, inverse, target, p, f, u0, q0, values):
     """One point: the equilibrium and every member's force; the direct problem starts from the
     equilibrium q0 of the reference problem at inputs u0 (:func:`starts`)."""
     opts = from_values(values)
@@ -186,8 +186,8 @@ def _point(t: Tensegrity, inverse, target, p, f, values, u0, q0):
 def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, start=None):
     shape = target.shape[:-1]
     u0, q0 = _reference_starts(t, shape) if start is None else start
-    args = (target, params, loads, option_values(opts, shape), u0, q0)
-    return map_points(Point(_point, (t, inverse)), args, shape, chunk)
+    args = (target, params, loads, u0, q0)
+    return map_solves(Point(_point, (t, inverse)), args, shape, chunk, opts, lambda out: out[0].status)
 
 
 def _reference_starts(t: Tensegrity, shape):

@@ -57,6 +57,18 @@ def test_chunked_solve_equals_one_chunk(reference):
     assert_same({k: getattr(e, k) for k in FIELDS}, reference)
 
 
+def test_points_that_reach_the_first_pass_cap_run_again_with_the_same_result(reference):
+    """Options.first_pass_trips: a first pass with every point's trips capped, then the points that reached
+    the cap alone, with the full max_trips, give the results of one pass (first_pass_trips=0)."""
+    one = tensejax.solve(RHO, PARAMS, options=tensejax.Options(first_pass_trips=0))
+    assert_same({k: getattr(one, k) for k in FIELDS}, reference)
+    capped = tensejax.solve(RHO, PARAMS, options=tensejax.Options(max_trips=8, first_pass_trips=0))
+    again = np.asarray(capped.status) == tensejax.Status.MAX_TRIPS
+    assert 0 < again.sum() < again.size and not np.any(np.asarray(one.status) == tensejax.Status.MAX_TRIPS)
+    two = tensejax.solve(RHO, PARAMS, options=tensejax.Options(first_pass_trips=8))
+    assert_same({k: getattr(two, k) for k in FIELDS}, reference)
+
+
 SHARDED = textwrap.dedent(
     """
     import json, sys
