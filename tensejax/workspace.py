@@ -241,12 +241,13 @@ def loaded_workspace(
     status = np.full(len(points), int(Status.OUTSIDE_WORKSPACE), dtype=np.int32)
     rho = np.full((len(points), 3), np.nan)
     found_status, found_rho = [], []
-    for start in range(0, len(todo), chunk):
-        e = inverse(todo[start : start + chunk], params, forces=forces, tripod=tripod, chunk=chunk)
+    block = PROGRESS_CHUNKS * chunk  # many chunks per call: its points that fold run again together
+    for start in range(0, len(todo), block):
+        e = inverse(todo[start : start + block], params, forces=forces, tripod=tripod, chunk=chunk)
         found_status.append(np.asarray(e.status))
         found_rho.append(np.asarray(e.rho))
         if progress is not None:
-            progress(1)
+            progress(-(-len(e.status) // chunk))
     if len(todo):
         status[candidate], rho[candidate] = np.concatenate(found_status), np.concatenate(found_rho)
     in_range = np.all((rho >= r.rho_min) & (rho <= r.rho_max), axis=-1)
@@ -275,6 +276,12 @@ def _loaded_grid(r: Range, spacing: float, pad: float):
     axes = [lo + spacing * (np.arange(max(1, int(np.floor((hi - lo) / spacing)))) + 0.5) for lo, hi in bounds(r)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
     return axes, grid, np.asarray(margin(jnp.asarray(grid.reshape(-1, 3)), r)) > -pad
+
+
+PROGRESS_CHUNKS = 16
+"""Chunks per call of :func:`loaded_workspace` (one step of its progress bar each): the points of a call
+that reach the first pass's trip cap run again in chunks of their own (:func:`tensejax.continuation.map_solves`),
+so calls of one chunk each would run a nearly empty second chunk each."""
 
 
 def loaded_chunks(r: Range, spacing: float = 0.2, pad: float = 0.3, chunk: int = 256) -> int:
