@@ -50,11 +50,15 @@ class _Jit:
         return jax.jit(self._fun, compiler_options=CPU_COMPILER_OPTIONS, **self._kwargs)
 
     def __call__(self, *args, **kwargs):
-        traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves((args, kwargs)))
-        return (self.plain if traced else self.jitted)(*args, **kwargs)
+        return (self.plain if traced((args, kwargs)) else self.jitted)(*args, **kwargs)
 
     def lower(self, *args, **kwargs):
         return self.jitted.lower(*args, **kwargs)
+
+
+def traced(tree) -> bool:
+    """Whether any leaf of ``tree`` is traced (under jit, grad or vmap): its values are then unknown."""
+    return any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(tree))
 
 
 def _pad(flat, n: int, size: int):
@@ -142,7 +146,7 @@ def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DE
     n = math.prod(batch_shape)
     leaves, tree = jax.tree.flatten(args)
     flat = lambda a, xp: xp.reshape(a, (n,) + xp.shape(a)[len(batch_shape) :])  # noqa: E731
-    if n == 0 or any(isinstance(a, jax.core.Tracer) for a in leaves):
+    if n == 0 or traced(leaves):
         out = _program(point, tree.unflatten([flat(a, jnp) for a in leaves]), chunk, devices)
         return jax.tree.map(lambda a: a.reshape(batch_shape + a.shape[1:]), out)
     size = chunk * len(devices)

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .batch import Point, map_points
+from .batch import Point, map_points, traced
 from .kkt import kkt_residual, lerp, linearise, point_status
 from .linalg import lu_solve
 from .model import Model
@@ -78,13 +78,10 @@ def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, op
     a chunk computes its own point alone, and a cap only ends a lane's loop sooner, so the outputs are those
     of a single pass. One pass where the cap does not apply (0, or not below ``max_trips``), for an empty
     batch and under a transformation (the statuses are only known when the program runs)."""
-    values = option_values(opts, shape)
-    cap = int(opts.first_pass_trips)
-    traced = any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(args))
-    if traced or not 0 < cap < opts.max_trips or not math.prod(shape):
+    values, n, cap = option_values(opts, shape), math.prod(shape), int(opts.first_pass_trips)
+    if traced(args) or not 0 < cap < opts.max_trips or not n:
         return map_points(point, (*args, values), shape, chunk)
     out = map_points(point, (*args, option_values(opts._replace(max_trips=cap), shape)), shape, chunk)
-    n = math.prod(shape)
     again = np.flatnonzero(np.asarray(status_of(out)).reshape(n) == Status.MAX_TRIPS)
     if not again.size:
         return out

@@ -279,8 +279,8 @@ def _loaded_grid(r: Range, spacing: float, pad: float):
 
 
 PROGRESS_CHUNKS = 16
-"""Chunks per call of :func:`loaded_workspace` (one step of its progress bar each): the points of a call
-that reach the first pass's trip cap run again in chunks of their own (:func:`tensejax.continuation.map_solves`),
+"""Chunks per call of :func:`loaded_workspace` (its progress bar counts chunks): the points of a call that
+reach the first pass's trip cap run again in chunks of their own (:func:`tensejax.continuation.map_solves`),
 so calls of one chunk each would run a nearly empty second chunk each."""
 
 
