@@ -2,7 +2,9 @@
 
 Every measurement runs in a fresh process. The command is timed three ways: without the persistent
 compilation cache (``TENSEJAX_NO_CACHE=1``), with an empty cache (first use) and with a filled one
-(every later use). Peer: the same command's Python import alone. XLA_FLAGS reach every process, e.g.
+(every later use). Peer: the same command's Python import alone. And the first call of
+``jax.jit(jax.jacfwd(...))`` of a loaded 16-point solve, its continuation called back to the engine's
+chunks (the default on the CPU) against the same with the continuation traced into the program. XLA_FLAGS reach every process, e.g.
 ``XLA_FLAGS=--xla_backend_optimization_level=0`` (the test suite's setting, tests/conftest.py).
 
     python benchmarks/compile.py --out compile.json
@@ -46,6 +48,28 @@ rate = 5 * batch.DEFAULT_CHUNK / (time.perf_counter() - t4)
 print(json.dumps({"cpu_s": cpu, "import_s": t1 - t0, "trace_lower_s": t2 - t1, "xla_compile_s": t3 - t2,
                   "run_s": t4 - t3, "first_call_s": t4 - t1, "equilibria_per_s": rate}))
 """
+# jax.jit(jax.jacfwd(...)) of a loaded solve (16 points) in a fresh process without the cache: compiled with
+# the continuation called back to the engine's chunks (continuation.CALLBACK_BACKENDS, the default on the CPU)
+# and, the peer, traced into the program (CALLBACK_BACKENDS = ())
+GRADIENT = """
+import json, sys, time
+t0 = time.perf_counter()
+import jax, numpy as np, tensejax as tj
+from tensejax import continuation
+if sys.argv[1] == "traced":
+    continuation.CALLBACK_BACKENDS = ()
+rho = np.linspace([1.8, 2.0, 2.2], [2.2, 2.1, 1.9], 16)
+f = lambda K: tj.solve(rho, tj.Params(K=K, m=0.02 / 9.81), tripod=[0.0, 0.0, -0.1]).x
+t1 = time.perf_counter()
+lowered = tj.jit(jax.jacfwd(f)).lower(1.0)
+t2 = time.perf_counter()
+compiled = lowered.compile()
+t3 = time.perf_counter()
+dx = np.asarray(compiled(1.0))
+t4 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "trace_lower_s": t2 - t1, "xla_compile_s": t3 - t2, "first_run_s": t4 - t3,
+                  "total_s": t4 - t0, "dx_dK_sum": float(dx.sum())}))
+"""
 COMMAND = ["solve", "--rho", "2", "2", "2", "--m", str(0.02 / 9.81), "--json"]
 
 
@@ -67,6 +91,11 @@ def main() -> None:
     args = ap.parse_args()
     run = subprocess.run([sys.executable, "-c", FIRST_CALL], capture_output=True, text=True, check=True)
     first = json.loads(run.stdout.strip().splitlines()[-1])
+    gradient = {}
+    for mode in ("callback", "traced"):
+        env = dict(os.environ, TENSEJAX_NO_CACHE="1")
+        run = subprocess.run([sys.executable, "-c", GRADIENT, mode], capture_output=True, text=True, check=True, env=env)
+        gradient[mode] = json.loads(run.stdout.strip().splitlines()[-1])
     cli = [sys.executable, "-c", "import sys; from tensejax.cli import main; sys.exit(main())", *COMMAND]
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, TENSEJAX_CACHE_DIR=cache)
@@ -81,6 +110,7 @@ def main() -> None:
         "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "python": platform.python_version()},
         "first_call": first,
         "cli_end_to_end": e2e,
+        "jacfwd_of_solve": gradient,
         "targets": {"first_call_s": 5.0, "cli_s": 3.0},
     }
     emit(result, args.out)

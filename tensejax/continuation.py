@@ -4,6 +4,7 @@ Broyden corrector for the whole load at once, then damped Newton with adaptive i
 
 from __future__ import annotations
 
+import contextvars
 import math
 from functools import partial
 from typing import NamedTuple
@@ -70,6 +71,12 @@ def from_values(values) -> Options:
     return Options(**{f: values[i] for i, f in enumerate(NUMERIC_OPTIONS)}, criterion=values[len(NUMERIC_OPTIONS)])
 
 
+CALLBACK_BACKENDS = ("cpu",)
+"""Backends on which a traced solve calls its continuation back to the engine's compiled chunks
+(:func:`map_solves`, :func:`reach`); ``()`` traces it into the caller's program everywhere (a
+self-contained program, e.g. for ``jax.export``)."""
+
+
 def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, opts: Options, status_of):
     """:func:`~tensejax.batch.map_points` of a solver's per-point function ``point(*args, values)`` (values:
     :func:`option_values` of ``opts``) in two passes: every point with its trips capped at
@@ -77,9 +84,17 @@ def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, op
     ``opts.max_trips``, gathered into chunks of their own, and their outputs put back in place. Each lane of
     a chunk computes its own point alone, and a cap only ends a lane's loop sooner, so the outputs are those
     of a single pass. One pass where the cap does not apply (0, or not below ``max_trips``), for an empty
-    batch and under a transformation (the statuses are only known when the program runs)."""
+    batch and under a transformation (the statuses are only known when the program runs).
+
+    Under a transformation on a backend of :data:`CALLBACK_BACKENDS` (the CPU), the caller's program holds each point's warm start and epilogue
+    only: its :func:`continuation` is called back (:func:`reach`) and runs here, outside the
+    transformation, in the two passes of the engine's own compiled chunks. It takes no derivative
+    (its inputs and outputs are constants to the caller; the derivatives come from the implicit function
+    theorem at the equilibrium it reaches), so the caller's program compiles without a copy of it."""
     values, n, cap = option_values(opts, shape), math.prod(shape), int(opts.first_pass_trips)
-    if traced(args) or not 0 < cap < opts.max_trips or not n:
+    if traced(args) and n and jax.default_backend() in CALLBACK_BACKENDS:
+        return map_points(Point(_called_back, (point, opts, chunk)), (*args, values), shape, chunk)
+    if not 0 < cap < opts.max_trips or not n:
         return map_points(point, (*args, values), shape, chunk)
     out = map_points(point, (*args, option_values(opts._replace(max_trips=cap), shape)), shape, chunk)
     again = np.flatnonzero(np.asarray(status_of(out)).reshape(n) == Status.MAX_TRIPS)
@@ -249,3 +264,45 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
     s = jax.lax.while_loop(lambda s: ~s.done & (s.trips < opts.max_trips), body, init)
     status = jnp.where(s.done, s.status, Status.MAX_TRIPS)  # stopped by the trip cap, not by a decision
     return Reached(z=s.z_acc, t=s.t_acc, status=status, iterations=s.iterations)
+
+
+_OUTSIDE: contextvars.ContextVar[tuple | None] = contextvars.ContextVar("tensejax_called_back", default=None)
+
+
+def _called_back(point: Point, opts: Options, chunk: int, *arrays):
+    """``point(*arrays)`` traced with its continuations called back (:func:`reach`) to :func:`map_solves`
+    with ``opts`` and ``chunk``."""
+    token = _OUTSIDE.set((opts, chunk))
+    try:
+        return point(*arrays)
+    finally:
+        _OUTSIDE.reset(token)
+
+
+def _reach_point(model: Model, inverse: bool, z0, theta0, theta1, values):
+    return continuation(model, inverse, z0, theta0, theta1, from_values(values))
+
+
+def _reached(z_shape) -> Reached:
+    """The shapes and dtypes of a :class:`Reached` of unknowns of shape ``z_shape``."""
+    real, integer = jax.dtypes.canonicalize_dtype(float), jax.dtypes.canonicalize_dtype(int)
+    scalar = lambda dtype: jax.ShapeDtypeStruct((), dtype)  # noqa: E731
+    return Reached(jax.ShapeDtypeStruct(tuple(z_shape), real), scalar(real), scalar(jnp.int32), scalar(integer))
+
+
+def _reach_host(model: Model, inverse: bool, opts: Options, chunk: int, z0, theta0, theta1):
+    """The callback of :func:`reach`: host arrays with any leading batch shape (``vmap_method="broadcast_all"``)."""
+    shape = np.shape(z0)[:-1]
+    args = jax.tree.map(lambda a: np.broadcast_to(a, shape + np.shape(a)[len(shape) :]), (z0, theta0, theta1))
+    out = map_solves(Point(_reach_point, (model, inverse)), args, shape, chunk, opts, lambda r: r.status)
+    return jax.tree.map(lambda a, s: np.asarray(a, s.dtype), out, _reached(np.shape(z0)[-1:]))
+
+
+def reach(model: Model, inverse: bool, z0, theta0, theta1, opts: Options) -> Reached:
+    """:func:`continuation`; under a transformation (:func:`map_solves`), a ``jax.pure_callback`` to the
+    same continuation in the engine's compiled chunks, with :func:`map_solves`'s options."""
+    outside = _OUTSIDE.get()
+    if outside is None:
+        return continuation(model, inverse, z0, theta0, theta1, opts)
+    host = partial(_reach_host, model, inverse, *outside)
+    return jax.pure_callback(host, _reached(z0.shape), z0, theta0, theta1, vmap_method="broadcast_all")
