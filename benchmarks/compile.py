@@ -4,8 +4,8 @@ Every measurement runs in a fresh process. The command is timed three ways: with
 compilation cache (``TENSEJAX_NO_CACHE=1``), with an empty cache (first use) and with a filled one
 (every later use). Peer: the same command's Python import alone. And the first call of
 ``jax.jit(jax.jacfwd(...))`` of a loaded 16-point solve, its continuation called back to the engine's
-chunks (the default on the CPU) against the same with the continuation traced into the program. XLA_FLAGS reach every process, e.g.
-``XLA_FLAGS=--xla_backend_optimization_level=0`` (the test suite's setting, tests/conftest.py).
+chunks (the default on the CPU), against the same with the continuation traced into the program.
+XLA_FLAGS reach every process, e.g. ``XLA_FLAGS=--xla_backend_optimization_level=0``.
 
     python benchmarks/compile.py --out compile.json
 """
@@ -94,7 +94,8 @@ def main() -> None:
     gradient = {}
     for mode in ("callback", "traced"):
         env = dict(os.environ, TENSEJAX_NO_CACHE="1")
-        run = subprocess.run([sys.executable, "-c", GRADIENT, mode], capture_output=True, text=True, check=True, env=env)
+        cmd = [sys.executable, "-c", GRADIENT, mode]
+        run = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
         gradient[mode] = json.loads(run.stdout.strip().splitlines()[-1])
     cli = [sys.executable, "-c", "import sys; from tensejax.cli import main; sys.exit(main())", *COMMAND]
     with tempfile.TemporaryDirectory() as cache:

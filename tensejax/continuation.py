@@ -86,11 +86,12 @@ def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, op
     of a single pass. One pass where the cap does not apply (0, or not below ``max_trips``), for an empty
     batch and under a transformation (the statuses are only known when the program runs).
 
-    Under a transformation on a backend of :data:`CALLBACK_BACKENDS` (the CPU), the caller's program holds each point's warm start and epilogue
-    only: its :func:`continuation` is called back (:func:`reach`) and runs here, outside the
-    transformation, in the two passes of the engine's own compiled chunks. It takes no derivative
-    (its inputs and outputs are constants to the caller; the derivatives come from the implicit function
-    theorem at the equilibrium it reaches), so the caller's program compiles without a copy of it."""
+    Under a transformation on a backend of :data:`CALLBACK_BACKENDS` (the CPU), the caller's program
+    holds each point's warm start and epilogue only: its :func:`continuation` is called back
+    (:func:`reach`) and runs here, outside the transformation, in the two passes of the engine's own
+    compiled chunks. It takes no derivative (its inputs and outputs are constants to the caller; the
+    derivatives come from the implicit function theorem at the equilibrium it reaches), so the
+    caller's program compiles without a copy of it."""
     values, n, cap = option_values(opts, shape), math.prod(shape), int(opts.first_pass_trips)
     if traced(args) and n and jax.default_backend() in CALLBACK_BACKENDS:
         return map_points(Point(_called_back, (point, opts, chunk)), (*args, values), shape, chunk)
