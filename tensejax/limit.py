@@ -10,12 +10,12 @@ import jax
 import jax.numpy as jnp
 
 from .continuation import Options
-from .equilibrium import solve_direct
 from .kkt import actuator_force, kkt_residual, lagrangian
 from .linalg import eigvalsh, linear_solve, reduced_hessian
 from .loads import MAX_CORRECTION
 from .mechanisms.pups3 import MODEL, Loads, Params
 from .solution import Status
+from .statics import solve
 
 #: limiting conditions whose crossing is a smooth scalar equation (a jump is a discontinuity)
 SMOOTH_LIMITS = (Status.CABLE_SLACK, Status.ACTUATOR_IN_TENSION, Status.UNSTABLE, Status.FOLD)
@@ -54,7 +54,8 @@ def limit_load(
     stop = jax.lax.stop_gradient
     loads = lambda f, p, d: Loads(jnp.zeros((3, 3)), f * p.K * d)  # noqa: E731
     opts = Options(criterion=criterion, max_correction=MAX_CORRECTION)
-    e = solve_direct(MODEL, stop(rho), stop(params), loads(guess, stop(params), stop(d)), opts)
+    # the engine's solve (under a transformation its continuation is called back to the compiled chunks)
+    e = solve(stop(rho), stop(params), tripod=loads(guess, stop(params), stop(d)).tripod, options=opts)
     z0 = jnp.concatenate([e.q, e.lam])
     index = jnp.argmin(e.lam if reason == Status.CABLE_SLACK else e.actuator_force)
 

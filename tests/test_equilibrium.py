@@ -360,6 +360,37 @@ def test_mixed_batch_keeps_good_points_and_shape():
     assert not np.any(np.asarray(e.stable)[bad])
 
 
+def test_traced_solves_equal_the_eager_ones_statuses_included():
+    """Under jit and vmap of the caller's code the continuation is called back to the engine's compiled chunks
+    (continuation.reach, the default on the CPU); the caller's program computes the warm start and the
+    epilogue. Same statuses and values as the eager solve, failed points included, for the direct and the
+    inverse problem and a batch axis added by the caller's vmap."""
+    rho = np.full((2, 3, 3), 2.0)
+    rho[0, 0] = [2.0, 2.2, 1.9]
+    rho[0, 1] = [0.3, 0.3, 0.3]  # below the workspace tube
+    rho[1, 0] = [np.nan, 2.0, 2.0]
+    rho[1, 1] = [2.11182162, 2.5504637, 1.74415961]  # folds under its tripod force (status FOLD, t = 0.18)
+    params, tripod = tj.Params(K=K, L=L, m=MG / G), np.broadcast_to([0.0, 0.0, -0.1], (2, 3, 3)).copy()
+    tripod[1, 1] = [-0.13730314, -0.48016585, -0.63088124]
+    eager = tj.solve(rho, params, tripod=tripod)
+    status = np.asarray(eager.status)
+    assert {CONVERGED, tj.Status.OUTSIDE_WORKSPACE, tj.Status.INVALID_INPUT} <= set(status.ravel().tolist())
+    assert np.any((status != CONVERGED) & np.isfinite(np.asarray(eager.load_factor)))  # a point stopped short
+    under_jit = jax.jit(lambda r, p: tj.solve(r, p, tripod=tripod))(rho, params)
+    under_vmap = jax.vmap(lambda r, f: tj.solve(r, params, tripod=f))(rho, tripod)  # the caller's batch axis
+    good = status == CONVERGED
+    x, f = np.asarray(eager.x)[good], tripod[good]
+    inverse = tj.inverse(x, params, tripod=f)
+    inverse_jit = jax.jit(lambda x: tj.inverse(x, params, tripod=f))(x)
+    for traced, ref in ((under_jit, eager), (under_vmap, eager), (inverse_jit, inverse)):
+        np.testing.assert_array_equal(np.asarray(traced.status), np.asarray(ref.status))
+        np.testing.assert_array_equal(np.asarray(traced.iterations), np.asarray(ref.iterations))
+        for field in ("x", "q", "lam", "rho", "load_factor", "min_reduced_hessian_eig", "cable_tension"):
+            a, b = np.asarray(getattr(traced, field)), np.asarray(getattr(ref, field))
+            assert np.array_equal(np.isnan(a), np.isnan(b)), field
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12, err_msg=field)
+
+
 @pytest.fixture(scope="module")
 def sweeps():
     """Load sweeps at fixed rho: a downward tripod force 0..K at rho = [2, 2, 2] (first half) and

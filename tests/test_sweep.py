@@ -108,7 +108,8 @@ def test_killed_sweep_resumes_to_the_same_results(reference, tmp_path):
     out = tmp_path / "sweep"
     child = _child(str(out), "slow")
     deadline = time.monotonic() + 600
-    while not list(out.glob("chunk-*.npz")):
+    journal = out / "journal-0.jsonl"  # a chunk counts as done once recorded there, after its file is written
+    while not (journal.exists() and journal.read_text().strip()):
         assert child.poll() is None and time.monotonic() < deadline, child.communicate()[1][-3000:]
         time.sleep(0.05)
     child.send_signal(signal.SIGKILL)
