@@ -391,6 +391,21 @@ def test_traced_solves_equal_the_eager_ones_statuses_included():
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-12, err_msg=field)
 
 
+def test_without_callback_backends_a_traced_solve_is_self_contained(monkeypatch):
+    """continuation.CALLBACK_BACKENDS = () traces the continuation into the caller's program (one pass, no
+    host callback: what jax.export needs); by default on the CPU the program calls it back. Lowered only."""
+    from tensejax import continuation
+
+    f = jax.jit(lambda r: tj.solve(r, tj.Params(m=MG / G), tripod=[0.0, 0.0, -0.1]).x)
+    rho = np.full((4, 3), 2.0)
+    called_back = f.lower(rho).as_text()
+    monkeypatch.setattr(continuation, "CALLBACK_BACKENDS", ())
+    f.clear_cache()
+    self_contained = f.lower(rho).as_text()
+    assert "callback" in called_back and "callback" not in self_contained
+    assert self_contained.count("stablehlo.while") > called_back.count("stablehlo.while")  # the continuation's loops
+
+
 @pytest.fixture(scope="module")
 def sweeps():
     """Load sweeps at fixed rho: a downward tripod force 0..K at rho = [2, 2, 2] (first half) and
