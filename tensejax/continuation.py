@@ -93,9 +93,10 @@ def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, op
     derivatives come from the implicit function theorem at the equilibrium it reaches), so the
     caller's program compiles without a copy of it."""
     values, n, cap = option_values(opts, shape), math.prod(shape), int(opts.first_pass_trips)
-    if traced(args) and n and jax.default_backend() in CALLBACK_BACKENDS:
+    tracing = traced(args)
+    if tracing and n and jax.default_backend() in CALLBACK_BACKENDS:
         return map_points(Point(_called_back, (point, opts, chunk)), (*args, values), shape, chunk)
-    if traced(args) or not 0 < cap < opts.max_trips or not n:
+    if tracing or not 0 < cap < opts.max_trips or not n:
         return map_points(point, (*args, values), shape, chunk)
     out = map_points(point, (*args, option_values(opts._replace(max_trips=cap), shape)), shape, chunk)
     again = np.flatnonzero(np.asarray(status_of(out)).reshape(n) == Status.MAX_TRIPS)

@@ -55,7 +55,7 @@ def limit_load(
     loads = lambda f, p, d: Loads(jnp.zeros((3, 3)), f * p.K * d)  # noqa: E731
     opts = Options(criterion=criterion, max_correction=MAX_CORRECTION)
     # the engine's solve (under a transformation its continuation is called back to the compiled chunks)
-    e = solve(stop(rho), stop(params), tripod=loads(guess, stop(params), stop(d)).tripod, options=opts)
+    e = solve(stop(rho), stop(params), tripod=guess * stop(params).K * stop(d), options=opts)
     z0 = jnp.concatenate([e.q, e.lam])
     index = jnp.argmin(e.lam if reason == Status.CABLE_SLACK else e.actuator_force)
 
