@@ -13,6 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec
 
+from .cache import exported
+
 # Points per vmapped chunk. The solver loop holds no LAPACK custom call (see linalg.lu_solve), so
 # larger chunks no longer wedge the XLA CPU runtime, but they are slower per point on CPU (working set
 # beyond the caches; benchmarks/README.md), and a chunk runs as long as its slowest lane (a fold).
@@ -135,6 +137,21 @@ def _program(point: Point, flat, chunk: int, devices: tuple):
     return map_batched(point, flat, (n,), chunk, devices)
 
 
+def _compiled(point: Point, points, chunk: int, devices: tuple) -> Callable:
+    """:func:`_program` of ``point`` for chunks like ``points``: on one device, the program exported to the
+    cache (:func:`tensejax.cache.exported`: traced once for every process), else jitted here."""
+    if devices == (jax.devices()[0],):
+        run = exported(
+            lambda p: map_batched(point, p, (chunk,), chunk, devices),
+            (points,),
+            ("map_points", point, chunk),
+            CPU_COMPILER_OPTIONS,
+        )
+        if run is not None:
+            return run
+    return functools.partial(_program, point, chunk=chunk, devices=devices)
+
+
 def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHUNK, devices=None):
     """:func:`map_batched` of ``point`` as one compiled program of ``chunk`` points per device, whatever
     the batch shape: the points are flattened and padded on the host (copies of the last point,
@@ -152,10 +169,11 @@ def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DE
     size = chunk * len(devices)
     pick = np.minimum(np.arange(-(-n // size) * size), n - 1)
     host = [flat(np.asarray(a), np)[pick] for a in leaves]
-    out, out_tree = None, None
+    out, out_tree, run = None, None, None
     for i in range(0, len(pick), size):  # chunk by chunk into host arrays: one chunk's outputs at a time
         points = tree.unflatten([a[i : i + size] for a in host])
-        part, out_tree = jax.tree.flatten(_program(point, points, chunk, devices))
+        run = run or _compiled(point, points, chunk, devices)
+        part, out_tree = jax.tree.flatten(run(points))
         if out is None:
             out = [np.empty((len(pick),) + a.shape[1:], a.dtype) for a in part]
         for o, a in zip(out, part, strict=True):

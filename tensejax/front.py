@@ -94,9 +94,11 @@ def optimise(weights, starts, steps: int, setup: Setup, limits: Limits, *, progr
     starts = feasible.project(np.atleast_2d(starts), constraints(limits))
     rows = list(itertools.product(range(len(weights)), range(len(starts))))
     w = np.array([weights[i] for i, _ in rows])
-    x, f, _, _, first = ascend([starts[j] for _, j in rows], w, steps // 2, setup, limits, progress=progress)
-    # every design reached, under every weight (batches of the rows' shape: nothing new to compile)
-    f_all = np.stack([np.asarray(_evaluate(x, np.full(len(x), wi), setup)[0][0]) for wi in weights], axis=1)
+    x, f, (log_v, log_s), _, first = ascend(
+        [starts[j] for _, j in rows], w, steps // 2, setup, limits, progress=progress
+    )
+    # every design reached, under every weight (its objectives do not depend on the weight: no new solve)
+    f_all = np.asarray(scalarised(log_v[:, None], log_s[:, None], weights[None, :], setup))
     f_all = np.where(np.isfinite(f_all), f_all, -np.inf)
     for i in range(len(weights)):
         mine = [r for r, (wi, _) in enumerate(rows) if wi == i]

@@ -62,11 +62,19 @@ def _on_event(name, seconds, **_):
 jax.monitoring.register_event_duration_secs_listener(_on_event)
 
 
+FIRST = ("tests/test_notebooks.py", "tests/test_structures.py")
+LAST = ("tests/test_docs.py",)
+
+
 def pytest_collection_modifyitems(session, config, items):
-    """tests/test_docs.py (the guides' Python blocks) runs last: the examples use the shapes of the tests, so
-    their programs are loaded from the session's cache, compiled by the tests before them. The whole file
-    moves, so that pytest-xdist (``--dist loadfile --no-loadscope-reorder``) hands it out last too."""
-    items.sort(key=lambda item: item.nodeid.startswith("tests/test_docs.py::"))
+    """The files in FIRST start the two workers (pytest-xdist hands the files out in this order: ``--dist
+    loadfile --no-loadscope-reorder``): the longest two, so that they do not end a run, and they compile
+    different programs at first (two workers that start with the same program both compile it: the cache
+    has no entry until one has finished). tests/test_docs.py (the guides' Python blocks) runs last: the
+    examples use the shapes of the tests, so their programs are loaded from the session's cache, compiled
+    by the tests before them."""
+    rank = lambda item: (item.nodeid.split("::")[0] not in FIRST) + 2 * item.nodeid.startswith(LAST)  # noqa: E731
+    items.sort(key=rank)
 
 
 @pytest.hookimpl(tryfirst=True)

@@ -269,6 +269,64 @@ def test_cache_off_and_elsewhere(monkeypatch, tmp_path):
         jax.config.update("jax_compilation_cache_max_size", limit)
 
 
+def test_exported_programs_are_traced_once_and_loaded_again(monkeypatch, tmp_path):
+    """cache.exported: the first call traces the function and writes its program to the cache folder; with
+    the process's own table emptied (a new process), the program is loaded, not traced, and computes the
+    same; a damaged file is a miss (traced and written again); other shapes and statics are other programs."""
+    from tensejax import cache
+
+    traced = []
+
+    def fun(a, b):
+        traced.append(1)
+        return {"sum": jnp.sin(a["x"]) + b, "n": jnp.sum(a["k"])}
+
+    args = ({"x": np.linspace(0.0, 1.0, 5), "k": np.arange(3)}, np.ones(5))
+    expected = jax.jit(fun)(*args)
+    traced.clear()
+    monkeypatch.setattr(cache, "_programs", {})
+    before = jax.config.jax_compilation_cache_dir
+    try:
+        jax.config.update("jax_compilation_cache_dir", str(tmp_path))
+        same = lambda out: jax.tree.all(jax.tree.map(lambda a, b: np.array_equal(a, b), out, expected))  # noqa: E731
+        assert same(cache.exported(fun, args, ("fun", 1))(*args)) and len(traced) == 1
+        files = list((tmp_path / cache.PROGRAMS).iterdir())
+        assert len(files) == 1
+        monkeypatch.setattr(cache, "_programs", {})
+        assert same(cache.exported(fun, args, ("fun", 1))(*args)) and len(traced) == 1  # loaded
+        files[0].write_bytes(os.urandom(100))
+        monkeypatch.setattr(cache, "_programs", {})
+        assert same(cache.exported(fun, args, ("fun", 1))(*args)) and len(traced) == 2  # damaged: traced again
+        cache.exported(fun, args, ("fun", 2))
+        cache.exported(fun, ({"x": np.zeros(4), "k": np.arange(3)}, np.ones(4)), ("fun", 1))
+        assert len(list((tmp_path / cache.PROGRAMS).iterdir())) == 3 and len(traced) == 4
+        assert cache.exported(fun, args, ("fun", lambda: 0)) is None  # a lambda has no name in another process
+        jax.config.update("jax_compilation_cache_dir", None)
+        assert cache.exported(fun, args, ("fun", 1)) is None  # no cache folder (TENSEJAX_NO_CACHE=1)
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_describe_names_only_what_another_process_finds_again():
+    from tensejax import cache
+    from tensejax.batch import Point
+    from tensejax.mechanisms.pups3 import MODEL
+    from tensejax.statics import _direct
+
+    assert (
+        cache.describe((1, 2.5, "a", None, True))
+        == "builtins.tuple(int:1, float:2.5, str:'a', NoneType:None, bool:True)"
+    )
+    assert cache.describe(Point(_direct)) == "tensejax.batch.Point(tensejax.statics._direct, builtins.tuple())"
+    assert cache.describe(MODEL) == cache.describe(MODEL) and "tensejax.mechanisms.pups3.energy" in cache.describe(
+        MODEL
+    )
+    closure = (lambda k: lambda x: k * x)(2.0)
+    assert cache.describe(closure) is None and cache.describe((1, lambda x: x)) is None
+    assert cache.describe(np.ones(2)) is None and cache.describe(tj.Options()) is not None
+    assert cache.describe(tj.Options(tol=1e-9)) != cache.describe(tj.Options())
+
+
 # --- several devices ------------------------------------------------------------------------------
 
 SHARDED = textwrap.dedent(

@@ -122,6 +122,11 @@ def output(q: jax.Array, rho: jax.Array) -> jax.Array:
     return jnp.mean(nodes(q, rho)[1], axis=0)
 
 
+def model_output(q: jax.Array, rho: jax.Array, params: Params) -> jax.Array:
+    """:func:`output` in the signature of :attr:`Model.output` (the parameters are not needed)."""
+    return output(q, rho)
+
+
 def closed_form_q(rho: jax.Array, L: jax.Array) -> jax.Array:
     """Unloaded equilibrium q from the closed form of Sec. 4.1 (Eqs. 19-25): xi_i = sqrt(3)L/3,
     a pure translation x of the effector with C_i = x + Q_e s'_i."""
@@ -174,7 +179,7 @@ MODEL = Model(
     n_constraints=3,
     energy=energy,
     constraints=constraints,
-    output=lambda q, rho, params: output(q, rho),
+    output=model_output,
     warm_start=warm_start,
     inverse_warm_start=inverse_warm_start,
     reference=reference,
