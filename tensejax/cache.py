@@ -69,10 +69,13 @@ def describe(obj) -> str | None:
     """A text that names ``obj`` the same way in every process running the same code, or None where there
     is none: None, bools, numbers and strings by value, tuples (named tuples too) and dataclasses
     (a :class:`~tensejax.model.Model`) by their parts, functions by module and qualified name where that
-    name finds them again (not a lambda, a closure or a bound method)."""
+    name finds them again (not a lambda, a closure or a bound method), and an object with a ``cache_name``
+    (a :class:`~tensejax.tensegrity.Tensegrity`) by that."""
     if obj is None or isinstance(obj, (bool, int, float, str)):
         return f"{type(obj).__name__}:{obj!r}"
     kind = type(obj)
+    if isinstance(getattr(obj, "cache_name", None), str):  # an object that names itself (a prepared structure)
+        return f"{kind.__module__}.{kind.__qualname__}:{obj.cache_name}"
     if isinstance(obj, tuple) or (dataclasses.is_dataclass(obj) and not isinstance(obj, type)):
         items = obj if isinstance(obj, tuple) else (getattr(obj, f.name) for f in dataclasses.fields(obj))
         parts = [describe(item) for item in items]

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import json
 from typing import NamedTuple
 
@@ -48,6 +49,16 @@ class Tensegrity:
     z_ref: jax.Array
     status: int
     residual: float
+
+    @functools.cached_property
+    def cache_name(self) -> str:
+        """What the programs of its solves depend on, the same in every process (:func:`tensejax.cache.describe`):
+        a digest of the description and of the reference equilibrium, inputs, parameters and loads that the
+        model's functions hold."""
+        digest = hashlib.sha256(json.dumps(self.structure.to_dict()).encode())
+        for a in jax.tree.leaves((self.z_ref, self.inputs, self.params, self.loads)):
+            digest.update(np.asarray(a).tobytes())
+        return digest.hexdigest()
 
     @property
     def x_ref(self) -> jax.Array:

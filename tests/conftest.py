@@ -62,18 +62,21 @@ def _on_event(name, seconds, **_):
 jax.monitoring.register_event_duration_secs_listener(_on_event)
 
 
-FIRST = ("tests/test_notebooks.py", "tests/test_structures.py")
+# Files handed out first, in this order (pytest-xdist hands the files out in the collection order:
+# ``--dist loadfile --no-loadscope-reorder``): the two that start the workers compile different programs
+# (two workers that start with the same program both compile it: the cache has no entry until one has
+# finished), and the tests that compile the programs of notebooks 06 (the structures) and 08 (the Pareto
+# front's gradient) run before the notebooks, which then load them.
+FIRST = ("tests/test_batch.py", "tests/test_structures.py", "tests/test_reinforced.py", "tests/test_tradeoff.py")
 LAST = ("tests/test_docs.py",)
 
 
 def pytest_collection_modifyitems(session, config, items):
-    """The files in FIRST start the two workers (pytest-xdist hands the files out in this order: ``--dist
-    loadfile --no-loadscope-reorder``): the longest two, so that they do not end a run, and they compile
-    different programs at first (two workers that start with the same program both compile it: the cache
-    has no entry until one has finished). tests/test_docs.py (the guides' Python blocks) runs last: the
-    examples use the shapes of the tests, so their programs are loaded from the session's cache, compiled
-    by the tests before them."""
-    rank = lambda item: (item.nodeid.split("::")[0] not in FIRST) + 2 * item.nodeid.startswith(LAST)  # noqa: E731
+    """FIRST first, then the other files in order; tests/test_docs.py (the guides' Python blocks) last: the
+    examples use the shapes of the tests, so their programs are loaded from the session's cache, compiled by
+    the tests before them."""
+    file = lambda item: item.nodeid.split("::")[0]  # noqa: E731
+    rank = lambda item: FIRST.index(file(item)) if file(item) in FIRST else len(FIRST) + 2 * (file(item) in LAST)  # noqa: E731
     items.sort(key=rank)
 
 

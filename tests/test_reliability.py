@@ -327,6 +327,18 @@ def test_describe_names_only_what_another_process_finds_again():
     assert cache.describe(tj.Options(tol=1e-9)) != cache.describe(tj.Options())
 
 
+def test_a_prepared_structure_has_the_same_name_in_another_process():
+    """The name of a structure's exported programs (cache.describe: Tensegrity.cache_name) is its own,
+    and a fresh interpreter that prepares the same description finds the same one."""
+    from tensejax import cache, tensegrity
+
+    code = "from tensejax import tensegrity; print(tensegrity.prepare('kenner3').cache_name)"
+    other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    kenner, snelson = tensegrity.prepare("kenner3"), tensegrity.prepare("snelson_x")
+    assert kenner.cache_name == other.stdout.strip() != snelson.cache_name
+    assert cache.describe((kenner, False)) != cache.describe((kenner, True))
+
+
 # --- several devices ------------------------------------------------------------------------------
 
 SHARDED = textwrap.dedent(
