@@ -88,22 +88,19 @@ def describe(obj) -> str | None:
 
 
 @functools.cache
+def _sources() -> str:
+    digest = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.rglob("*.py")):
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
 def _environment() -> tuple:
     """What a traced program depends on besides its arguments: the tensejax sources, the jax versions,
     the backend and the configuration that tracing reads."""
-    sources = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.rglob("*.py")):
-        sources.update(path.read_bytes())
     device = jax.devices()[0]
-    return (
-        sources.hexdigest(),
-        jax.__version__,
-        jax.lib.__version__,
-        device.platform,
-        device.client.platform_version,
-        bool(jax.config.jax_enable_x64),
-        str(jax.config.jax_default_matmul_precision),
-    )
+    config = (jax.config.jax_enable_x64, jax.config.jax_default_matmul_precision, jax.config.jax_numpy_rank_promotion)
+    return (_sources(), jax.__version__, jax.lib.__version__, device.platform, device.client.platform_version, config)
 
 
 def _load(path: Path):
