@@ -39,7 +39,8 @@ class Options(NamedTuple):
     first_pass_trips: a batch runs first with its trips capped at this many, then again, in chunks of
         their own, for the points that reached the cap (:func:`map_solves`): a chunk runs as long as its
         slowest lane, so the few that fold no longer hold up the rest. The results are those of one pass;
-        0 runs one pass (a search that takes every point to its limit, where most points would run twice).
+        0 runs one pass (a search that takes every point to its limit, where most points would run twice),
+        and so does a batch that fits one chunk.
     """
 
     tol: float = 1e-10
@@ -84,7 +85,9 @@ def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, op
     ``opts.max_trips``, gathered into chunks of their own, and their outputs put back in place. Each lane of
     a chunk computes its own point alone, and a cap only ends a lane's loop sooner, so the outputs are those
     of a single pass. One pass where the cap does not apply (0, or not below ``max_trips``), for an empty
-    batch and under a transformation (the statuses are only known when the program runs).
+    batch, for a batch of one chunk (on every device: a second pass would run a whole chunk again for the
+    points it takes, so it cannot end sooner) and under a transformation (the statuses are only known when
+    the program runs).
 
     Under a transformation on a backend of :data:`CALLBACK_BACKENDS` (the CPU), the caller's program
     holds each point's warm start and epilogue only: its :func:`continuation` is called back
@@ -96,7 +99,7 @@ def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, op
     tracing = traced(args)
     if tracing and n and jax.default_backend() in CALLBACK_BACKENDS:
         return map_points(Point(_called_back, (point, opts, chunk)), (*args, values), shape, chunk)
-    if tracing or not 0 < cap < opts.max_trips or not n:
+    if tracing or not 0 < cap < opts.max_trips or not n or n <= chunk * len(jax.devices()):
         return map_points(point, (*args, values), shape, chunk)
     out = map_points(point, (*args, option_values(opts._replace(max_trips=cap), shape)), shape, chunk)
     again = np.flatnonzero(np.asarray(status_of(out)).reshape(n) == Status.MAX_TRIPS)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import tensejax
-from tensejax import closed
+from tensejax import closed, continuation
 from tensejax.batch import map_batched
 
 # A loaded batch with every kind of outcome: converged, folded (m g = 0.02 K), outside the workspace.
@@ -57,16 +57,24 @@ def test_chunked_solve_equals_one_chunk(reference):
     assert_same({k: getattr(e, k) for k in FIELDS}, reference)
 
 
-def test_points_that_reach_the_first_pass_cap_run_again_with_the_same_result(reference):
+def test_points_that_reach_the_first_pass_cap_run_again_with_the_same_result(reference, monkeypatch):
     """Options.first_pass_trips: a first pass with every point's trips capped, then the points that reached
-    the cap alone, with the full max_trips, give the results of one pass (first_pass_trips=0)."""
+    the cap alone, with the full max_trips, give the results of one pass (first_pass_trips=0). A batch of
+    one chunk runs one pass (the second would run a whole chunk again)."""
     one = tensejax.solve(RHO, PARAMS, options=tensejax.Options(first_pass_trips=0))
     assert_same({k: getattr(one, k) for k in FIELDS}, reference)
-    capped = tensejax.solve(RHO, PARAMS, options=tensejax.Options(max_trips=8, first_pass_trips=0))
+    capped = tensejax.solve(RHO, PARAMS, options=tensejax.Options(max_trips=8, first_pass_trips=0), chunk=4)
     again = np.asarray(capped.status) == tensejax.Status.MAX_TRIPS
     assert 0 < again.sum() < again.size and not np.any(np.asarray(one.status) == tensejax.Status.MAX_TRIPS)
-    two = tensejax.solve(RHO, PARAMS, options=tensejax.Options(first_pass_trips=8))
+    passes = []
+    mapped = continuation.map_points
+    monkeypatch.setattr(continuation, "map_points", lambda *a, **k: passes.append(a[2]) or mapped(*a, **k))
+    two = tensejax.solve(RHO, PARAMS, options=tensejax.Options(first_pass_trips=8), chunk=4)  # 3 chunks of 4
     assert_same({k: getattr(two, k) for k in FIELDS}, reference)
+    assert passes == [RHO.shape[:1], (again.sum(),)]  # every point, then the capped ones
+    passes.clear()
+    tensejax.solve(RHO, PARAMS, options=tensejax.Options(first_pass_trips=8))  # 10 points, one chunk of 256
+    assert passes == [RHO.shape[:1]]
 
 
 SHARDED = textwrap.dedent(
