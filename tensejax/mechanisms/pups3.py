@@ -77,6 +77,7 @@ def spring_lengths(q: jax.Array, rho: jax.Array) -> jax.Array:
     return jnp.concatenate([jnp.linalg.norm(a_next - a, axis=1), jnp.linalg.norm(c - a_next, axis=1)])
 
 
+@jax.custom_jvp
 def tripod_apex(c: jax.Array, L: jax.Array) -> jax.Array:
     """Apex T of the tripod of three struts of length L on C1, C2, C3 (Sec. 3.3): the point at
     distance L from every C_i on the side of the unit normal n of C1C2C3 that points away from the
@@ -93,6 +94,20 @@ def tripod_apex(c: jax.Array, L: jax.Array) -> jax.Array:
     n = axb / jnp.linalg.norm(axb)
     p = c[2] + jnp.cross(jnp.dot(a, a) * b - jnp.dot(b, b) * a, axb) / (2.0 * jnp.dot(axb, axb))
     return p + jnp.sqrt(L**2 - jnp.sum((p - c[2]) ** 2)) * n
+
+
+@tripod_apex.defjvp
+def _tripod_apex_jvp(primals, tangents):
+    """dT from the struts' length conditions |T - C_i|^2 = L^2 differentiated: m_i . dT = m_i . dC_i + L dL
+    with m_i = T - C_i, solved by the adjugate (rows m_{i+1} x m_{i+2}) over det [m_1; m_2; m_3]. The same
+    derivative as the formula's own, in far fewer operations at every order (the solver's KKT matrix
+    differentiates it twice)."""
+    (c, L), (dc, dL) = primals, tangents
+    T = tripod_apex(c, L)
+    m = T - c
+    adj = jnp.cross(jnp.roll(m, -1, axis=0), jnp.roll(m, -2, axis=0))
+    r = jnp.sum(m * dc, axis=1) + L * dL
+    return T, r @ adj / jnp.dot(m[0], adj[0])
 
 
 def energy(q: jax.Array, rho: jax.Array, params: Params, loads: Loads) -> jax.Array:
