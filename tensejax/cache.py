@@ -3,6 +3,7 @@ compilation cache), and a process reuses the traced solver programs of earlier o
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -111,7 +112,7 @@ def _load(path: Path):
         return None
 
 
-def _export(fun: Callable, tree, leaves, path: Path):
+def _export(fun: Callable, tree, shapes, path: Path):
     out_tree = []
 
     def flat(*arrays):
@@ -119,7 +120,6 @@ def _export(fun: Callable, tree, leaves, path: Path):
         out_tree.append(t)
         return out
 
-    shapes = [jax.ShapeDtypeStruct(np.shape(a), np.asarray(a).dtype) for a in leaves]
     program = jax.export.export(jax.jit(flat))(*shapes)
     try:  # written whole, then renamed: a concurrent reader sees the old file or the new one
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -148,7 +148,28 @@ def exported(fun: Callable, args: tuple, static, compiler_options=None) -> Calla
     key = (named, str(tree), tuple((np.shape(a), np.asarray(a).dtype.str) for a in leaves), repr(compiler_options))
     if key not in _programs:
         path = Path(folder) / PROGRAMS / f"{hashlib.sha256(repr((_environment(), key)).encode()).hexdigest()}.jaxexport"
-        program, out_tree = _load(path) or _export(fun, tree, leaves, path)
-        call = jax.jit(program.call, compiler_options=compiler_options)
+        shapes = [jax.ShapeDtypeStruct(np.shape(a), np.asarray(a).dtype) for a in leaves]
+        with _locked(path):
+            program, out_tree = _load(path) or _export(fun, tree, shapes, path)
+            call = jax.jit(program.call, compiler_options=compiler_options)
+            call.lower(*shapes).compile()  # into call's own cache (XLA's cache read or written in the lock)
         _programs[key] = lambda *a: out_tree.unflatten(call(*jax.tree.leaves(a)))
     return _programs[key]
+
+
+@contextlib.contextmanager
+def _locked(path: Path):
+    """Hold an exclusive lock on ``path.lock`` (``fcntl.flock``; none where that is missing): processes that
+    need the same program at once (parallel tests, a multi-process sweep) trace and compile it one at a
+    time, and the later ones load what the first has written instead of compiling it as well."""
+    try:
+        import fcntl
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        lock = open(path.with_suffix(".lock"), "a")  # noqa: SIM115  (closed below; flock ends with it)
+    except (ImportError, OSError):
+        yield
+        return
+    with lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        yield

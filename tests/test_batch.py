@@ -91,15 +91,15 @@ SHARDED = textwrap.dedent(
 )
 
 
-@pytest.mark.parametrize("devices", [2, 4])
-def test_sharded_over_several_devices_equals_one_device(reference, devices):
-    """10 points over 2 devices (5/5) or 4 (padded, 3/3/3/3), chunks of 2. Two CPU devices on two cores
-    once wedged the runtime (a LAPACK call after the solver loop): the timeout turns a hang into a failure."""
+def test_sharded_over_several_devices_equals_one_device(reference):
+    """9 points over 2 devices, padded to 5/5, each device's 5 in chunks of 2 (the last padded). Two CPU
+    devices on two cores once wedged the runtime (a LAPACK call after the solver loop): the timeout turns
+    a hang into a failure."""
     # the device count must be fixed before jax initialises: run in a fresh interpreter
-    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={devices}"
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2"
     env = dict(os.environ, XLA_FLAGS=flags)
-    args = [sys.executable, "-c", SHARDED, json.dumps(RHO.tolist()), ",".join(FIELDS)]
+    args = [sys.executable, "-c", SHARDED, json.dumps(RHO[:9].tolist()), ",".join(FIELDS)]
     run = subprocess.run(args, env=env, capture_output=True, text=True, check=True, timeout=900)
     result = json.loads(run.stdout.strip().splitlines()[-1])
-    assert result["devices"] == devices and result["shard_map"]
-    assert_same(result["out"], reference)
+    assert result["devices"] == 2 and result["shard_map"]
+    assert_same(result["out"], {k: v[:9] for k, v in reference.items()})

@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import time
 
 import jax
 import jax.numpy as jnp
@@ -290,7 +291,7 @@ def test_exported_programs_are_traced_once_and_loaded_again(monkeypatch, tmp_pat
         jax.config.update("jax_compilation_cache_dir", str(tmp_path))
         same = lambda out: jax.tree.all(jax.tree.map(lambda a, b: np.array_equal(a, b), out, expected))  # noqa: E731
         assert same(cache.exported(fun, args, ("fun", 1))(*args)) and len(traced) == 1
-        files = list((tmp_path / cache.PROGRAMS).iterdir())
+        files = list((tmp_path / cache.PROGRAMS).glob("*.jaxexport"))
         assert len(files) == 1
         monkeypatch.setattr(cache, "_programs", {})
         assert same(cache.exported(fun, args, ("fun", 1))(*args)) and len(traced) == 1  # loaded
@@ -299,12 +300,31 @@ def test_exported_programs_are_traced_once_and_loaded_again(monkeypatch, tmp_pat
         assert same(cache.exported(fun, args, ("fun", 1))(*args)) and len(traced) == 2  # damaged: traced again
         cache.exported(fun, args, ("fun", 2))
         cache.exported(fun, ({"x": np.zeros(4), "k": np.arange(3)}, np.ones(4)), ("fun", 1))
-        assert len(list((tmp_path / cache.PROGRAMS).iterdir())) == 3 and len(traced) == 4
+        assert len(list((tmp_path / cache.PROGRAMS).glob("*.jaxexport"))) == 3 and len(traced) == 4
         assert cache.exported(fun, args, ("fun", lambda: 0)) is None  # a lambda has no name in another process
         jax.config.update("jax_compilation_cache_dir", None)
         assert cache.exported(fun, args, ("fun", 1)) is None  # no cache folder (TENSEJAX_NO_CACHE=1)
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_processes_trace_and_compile_one_program_one_at_a_time(tmp_path):
+    """cache._locked: while this process holds a program's lock, another process that needs the same
+    program waits (it would otherwise compile it as well), and goes on once the lock is released."""
+    from tensejax import cache
+
+    path = tmp_path / cache.PROGRAMS / "program.jaxexport"
+    code = (
+        "import time; from pathlib import Path; from tensejax import cache\n"
+        f"print('ready', flush=True)\nwith cache._locked(Path({str(path)!r})): print(time.time())"
+    )
+    with cache._locked(path):
+        other = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+        assert other.stdout.readline().strip() == "ready"
+        time.sleep(1.0)
+        assert other.poll() is None  # waiting on the lock
+        released = time.time()
+    assert float(other.communicate(timeout=60)[0]) >= released
 
 
 def test_describe_names_only_what_another_process_finds_again():
