@@ -13,26 +13,34 @@ import jax
 import jax.numpy as jnp
 
 
-def lu_solve(M, B):
-    """Solve M X = B (M n x n, B n x r) by Gaussian elimination with partial pivoting: one rolled loop
-    step per column, row swaps by masks (no gather), so the program stays small to compile."""
+def _eliminate(M, B):
+    """Gaussian elimination with partial pivoting of [M, B] (M n x n, n > 0): one rolled loop step per
+    column, row swaps by masks (no gather), so the program stays small to compile. Returns the eliminated
+    [U, B'] and the number of row swaps."""
     n = M.shape[0]
-    if n == 0:  # no unknowns (a model without constraints asks for its multipliers)
-        return jnp.zeros_like(B)
-    W = jnp.concatenate([M, B], axis=1)
     rows = jnp.arange(n)
     at = jax.lax.dynamic_index_in_dim
 
-    def eliminate(k, W):
+    def eliminate(k, carry):
+        W, swaps = carry
         col = at(W, k, axis=1, keepdims=False)
         is_p = rows == jnp.argmax(jnp.where(rows >= k, jnp.abs(col), -1.0))
         is_k = rows == k
         row_p = jnp.sum(jnp.where(is_p[:, None], W, 0.0), axis=0)
         W = jnp.where(is_k[:, None], row_p, jnp.where(is_p[:, None], at(W, k, axis=0, keepdims=False), W))
         col = jnp.where(is_k, jnp.sum(jnp.where(is_p, col, 0.0)), jnp.where(is_p, at(col, k, 0, keepdims=False), col))
-        return W - jnp.where(rows > k, col / row_p[k], 0.0)[:, None] * row_p[None, :]
+        return W - jnp.where(rows > k, col / row_p[k], 0.0)[:, None] * row_p[None, :], swaps + ~jnp.any(is_p & is_k)
 
-    W = jax.lax.fori_loop(0, n - 1, eliminate, W)
+    return jax.lax.fori_loop(0, n - 1, eliminate, (jnp.concatenate([M, B], axis=1), jnp.asarray(0)))
+
+
+def lu_solve(M, B):
+    """Solve M X = B (M n x n, B n x r) by :func:`_eliminate` and back substitution (a rolled loop)."""
+    n = M.shape[0]
+    if n == 0:  # no unknowns (a model without constraints asks for its multipliers)
+        return jnp.zeros_like(B)
+    W, _ = _eliminate(M, B)
+    at = jax.lax.dynamic_index_in_dim
 
     def substitute(j, X):
         i = n - 1 - j
@@ -40,6 +48,14 @@ def lu_solve(M, B):
         return jax.lax.dynamic_update_index_in_dim(X, (row[n:] - row[:n] @ X) / at(row, i, 0, keepdims=False), i, 0)
 
     return jax.lax.fori_loop(0, n, substitute, jnp.zeros_like(B))
+
+
+def determinant(M):
+    """det M (n x n) from :func:`_eliminate`: the product of the pivots, its sign flipped at every row
+    swap. Differentiable (through the elimination), and far smaller to differentiate than the product of
+    :func:`eigvalsh`."""
+    W, swaps = _eliminate(M, jnp.zeros((M.shape[0], 0)))
+    return jnp.where(swaps % 2 == 0, 1.0, -1.0) * jnp.prod(jnp.diagonal(W))
 
 
 def linear_solve(M, B):

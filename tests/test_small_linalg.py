@@ -3,8 +3,9 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
-from tensejax.linalg import eigvalsh, jacobi_eigh, lu_solve, positive_definite, reduced_hessian
+from tensejax.linalg import determinant, eigvalsh, jacobi_eigh, lu_solve, positive_definite, reduced_hessian
 
 RNG = np.random.default_rng(7)
 
@@ -17,6 +18,17 @@ def test_lu_solve_matches_lapack_including_pivoting():
         X = jax.vmap(lu_solve)(jnp.asarray(M), jnp.asarray(B))
         # both are backward stable; condition numbers of these draws stay below ~1e4
         np.testing.assert_allclose(X, np.linalg.solve(M, B), rtol=0, atol=1e-10)
+
+
+def test_determinant_matches_lapack_with_the_sign_of_the_row_swaps_and_its_derivative():
+    for n in (1, 2, 6):
+        M = RNG.normal(size=(40, n, n))
+        M[:20, 0, 0] = 0.0  # row exchanges forced: an odd or even number of them
+        np.testing.assert_allclose(jax.vmap(determinant)(jnp.asarray(M)), np.linalg.det(M), rtol=1e-12, atol=0)
+    M, dM = RNG.normal(size=(2, 6, 6))
+    _, slope = jax.jvp(determinant, (jnp.asarray(M),), (jnp.asarray(dM),))
+    # Jacobi's formula d det = det tr(M^-1 dM)
+    assert float(slope) == pytest.approx(np.linalg.det(M) * np.trace(np.linalg.solve(M, dM)), rel=1e-11)
 
 
 def test_reduced_hessian_has_the_eigenvalues_of_any_orthonormal_null_space_basis():
