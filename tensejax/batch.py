@@ -108,13 +108,21 @@ def map_batched(fn, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHU
     return jax.tree.map(lambda a: a.reshape(batch_shape + a.shape[1:]), out)
 
 
+def broadcast_to(a, shape: tuple[int, ...]):
+    """``jnp.broadcast_to(a, shape)``; a concrete array is broadcast on the host and put on the device,
+    so that a new batch shape compiles no program (jnp's eager broadcast compiles one per shape)."""
+    if isinstance(a, jax.core.Tracer):
+        return jnp.broadcast_to(a, shape)
+    return jax.device_put(np.broadcast_to(np.asarray(a), shape))
+
+
 def broadcast_leaves(tree, batch_shape: tuple[int, ...], point_ndim):
     """Broadcast every leaf of ``tree`` to ``batch_shape + point_shape``; ``point_ndim`` is a pytree
     (or one int) giving how many trailing axes of each leaf belong to one point."""
     if isinstance(point_ndim, int):
         point_ndim = jax.tree.map(lambda _: point_ndim, tree)
     return jax.tree.map(
-        lambda a, k: jnp.broadcast_to(a, batch_shape + jnp.shape(a)[jnp.ndim(a) - k :]),
+        lambda a, k: broadcast_to(a, batch_shape + jnp.shape(a)[jnp.ndim(a) - k :]),
         tree,
         point_ndim,
     )
@@ -178,4 +186,5 @@ def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DE
             out = [np.empty((len(pick),) + a.shape[1:], a.dtype) for a in part]
         for o, a in zip(out, part, strict=True):
             o[i : i + size] = a
-    return out_tree.unflatten([jnp.asarray(o[:n].reshape(batch_shape + o.shape[1:])) for o in out])
+    # device_put, not jnp.asarray: no program to compile for each new batch shape
+    return out_tree.unflatten([jax.device_put(o[:n].reshape(batch_shape + o.shape[1:])) for o in out])

@@ -111,7 +111,7 @@ def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, op
     def put(a, b):
         a = np.array(a)
         points(a)[again] = np.asarray(b)
-        return jnp.asarray(a)
+        return jax.device_put(a)
 
     return jax.tree.map(put, out, rest)
 

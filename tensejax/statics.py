@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
+from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, broadcast_to, map_points
 from .continuation import Options, from_values, map_solves
 from .equilibrium import detached_unless, implicit, solve_direct, solve_inverse
 from .kkt import kkt_matrix, reduced_hessian_min_eig
@@ -60,7 +60,7 @@ def broadcast_points(points, name, params, forces, tripod):
     shape = jnp.broadcast_shapes(
         points.shape[:-1], loads.forces.shape[:-2], loads.tripod.shape[:-1], *(jnp.shape(v) for v in params)
     )
-    points = jnp.broadcast_to(points, shape + (3,))
+    points = broadcast_to(points, shape + (3,))
     params = broadcast_leaves(params, shape, 0)
     loads = broadcast_leaves(loads, shape, Loads(2, 1))
     return points, params, loads, shape
@@ -135,7 +135,7 @@ def solve(
     _refuse_traced_throw(throw, rho, params, forces, tripod, start)  # before tracing the solver
     rho, params, loads, shape = broadcast_points(rho, "rho", params, forces, tripod)
     opts = solver_options(options, criterion=criterion, tol=tol)
-    start = jnp.broadcast_to(jnp.asarray(rho if start is None else start, dtype=float), rho.shape)
+    start = broadcast_to(jnp.asarray(rho if start is None else start, dtype=float), rho.shape)
     result = map_solves(Point(_direct), (rho, params, loads, start), shape, chunk, opts, _status)
     return finish(result, throw)
 

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import structure as description
-from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, jit, map_points
+from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, broadcast_to, jit, map_points
 from .continuation import Options, from_values, map_solves
 from .equilibrium import detached_unless, solve_direct, solve_inverse
 from .kkt import kkt_residual, reduced_hessian_min_eig
@@ -175,23 +175,24 @@ def broadcast(t: Tensegrity, u, params, loads):
         *(jnp.shape(a)[: jnp.ndim(a) - jnp.ndim(b)] for a, b in zip(params, t.params, strict=True)),
     )
     params = broadcast_leaves(params, shape, StructureParams(*(jnp.ndim(b) for b in t.params)))
-    return jnp.broadcast_to(u, shape + u.shape[-1:]), params, jnp.broadcast_to(loads, shape + loads.shape[-2:]), shape
+    return broadcast_to(u, shape + u.shape[-1:]), params, broadcast_to(loads, shape + loads.shape[-2:]), shape
 
 
-def _member_forces(t: Tensegrity, e: Equilibrium, params) -> jax.Array:
-    return nodal.member_forces(t.layout, e.q, e.lam, e.rho, params)
+def _members(t: Tensegrity, e: Equilibrium, params) -> tuple[jax.Array, jax.Array]:
+    """Every member's length and force at the equilibrium e."""
+    return nodal.member_lengths(t.layout, e.nodes), nodal.member_forces(t.layout, e.q, e.lam, e.rho, params)
 
 
 def _point(t: Tensegrity, inverse, target, p, f, u0, q0, values):
-    """One point: the equilibrium and every member's force; the direct problem starts from the
-    equilibrium q0 of the reference problem at inputs u0 (:func:`starts`)."""
+    """One point: the equilibrium and every member's length and force; the direct problem starts from
+    the equilibrium q0 of the reference problem at inputs u0 (:func:`starts`)."""
     opts = from_values(values)
     if inverse:
         e = solve_inverse(t.model, target, p, f, opts, x_start=t.x_ref)
     else:
         e = solve_direct(t.model, target, p, f, opts, u_start=u0, q_start=q0)
     p = detached_unless(jnp.isfinite(e.residual), p)  # nothing found: no derivative either
-    return e, _member_forces(t, e, p)
+    return e, _members(t, e, p)
 
 
 def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, start=None):
@@ -203,7 +204,7 @@ def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, start=N
 
 def _reference_starts(t: Tensegrity, shape):
     n = t.model.n_q
-    return jnp.broadcast_to(t.inputs, shape + t.inputs.shape), jnp.broadcast_to(t.z_ref[:n], shape + (n,))
+    return broadcast_to(t.inputs, shape + t.inputs.shape), broadcast_to(t.z_ref[:n], shape + (n,))
 
 
 ANCHOR_SPACING = 0.0625
@@ -243,14 +244,15 @@ def starts(t: Tensegrity, u, opts: Options, chunk: int = DEFAULT_CHUNK, spacing:
     if not far.size:
         return u0, q0
     at = ref + nodes[far] * h
-    e, _ = _batched(t, jnp.asarray(at), *broadcast(t, jnp.asarray(at), None, t.loads)[1:3], opts, chunk, False)
+    on_device = jax.device_put(at)  # (jnp.asarray would compile a program for each new shape)
+    e, _ = _batched(t, on_device, *broadcast(t, on_device, None, t.loads)[1:3], opts, chunk, False)
     found = (np.asarray(e.status) == Status.CONVERGED)[:, None]
     table_u = np.broadcast_to(ref, nodes.shape).copy()
     table_q = np.broadcast_to(np.asarray(t.z_ref[: t.model.n_q]), (len(nodes), t.model.n_q)).copy()
     table_u[far] = np.where(found, at, ref)
     table_q[far] = np.where(found, np.asarray(e.q), table_q[far])
     which = which.reshape(-1)
-    return (jnp.asarray(table_u[which].reshape(u0.shape)), jnp.asarray(table_q[which].reshape(q0.shape)))
+    return jax.device_put((table_u[which].reshape(u0.shape), table_q[which].reshape(q0.shape)))
 
 
 def _response(t: Tensegrity, nodes, q, lam, u, p, f, ok):
@@ -260,12 +262,11 @@ def _response(t: Tensegrity, nodes, q, lam, u, p, f, ok):
     return jnp.where(ok, node_response(t.model, node_map, q, lam, u, *detached_unless(ok, (p, f))), jnp.nan)
 
 
-def _result(t: Tensegrity, e: Equilibrium, forces) -> StructureEquilibrium:
-    lengths = jnp.vectorize(lambda x: nodal.member_lengths(t.layout, x), signature="(n,c)->(b)")(e.nodes)
+def _result(e: Equilibrium, members) -> StructureEquilibrium:
     return StructureEquilibrium(
         nodes=e.nodes,
-        member_length=lengths,
-        member_force=forces,
+        member_length=members[0],
+        member_force=members[1],
         output=e.x,
         inputs=e.rho,
         residual=e.residual,
@@ -308,8 +309,8 @@ def solve(
     require_reference(t)
     u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
     opts = solver_options(options, criterion=criterion, tol=tol)
-    e, forces = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk, anchor_spacing))
-    return finish(_result(t, e, forces), throw)
+    e, members = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk, anchor_spacing))
+    return finish(_result(e, members), throw)
 
 
 def inverse(
@@ -337,8 +338,8 @@ def inverse(
     if x.ndim == 0 or x.shape[-1] != 3:
         raise ValueError(f"x must have shape (..., 3), got {x.shape}")
     x, params, loads, _ = broadcast(t, x, params, node_loads(t, loads))
-    e, forces = _batched(t, x, params, loads, solver_options(options, criterion=criterion, tol=tol), chunk, True)
-    return finish(_result(t, e, forces), throw)
+    e, members = _batched(t, x, params, loads, solver_options(options, criterion=criterion, tol=tol), chunk, True)
+    return finish(_result(e, members), throw)
 
 
 class NodeCompliance(NamedTuple):
@@ -372,11 +373,11 @@ def compliance(
     u, params, loads, shape = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
     # the structure's solve program, then one small program for the response (none of the continuation)
     opts = solver_options(options)
-    e, forces = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk))
+    e, members = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk))
     args = (e.q, e.lam, e.rho, params, loads, e.status == Status.CONVERGED)
     c = map_points(Point(_response, (t, index)), args, shape, chunk)
     blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)
-    return NodeCompliance(c, blocks, e.status, _result(t, e, forces))
+    return NodeCompliance(c, blocks, e.status, _result(e, members))
 
 
 def _relaxed(t: Tensegrity, opts, q0):
