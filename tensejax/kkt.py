@@ -13,7 +13,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from .linalg import eigvalsh, lu_solve, positive_definite, reduced_hessian
+from .linalg import lu_solve, positive_definite, reduced_hessian, smallest_eigenvalue
 from .model import Model
 from .solution import Status
 
@@ -48,7 +48,7 @@ def reduced_hessian_min_eig(H, A):
     Positive means a strict local minimum of U on the constraint manifold: the general form of
     the paper's Sec. 4.8 test (Eqs. 45-47). Both blocks are read off the KKT matrix.
     """
-    return eigvalsh(reduced_hessian(H, A))[0]
+    return smallest_eigenvalue(reduced_hessian(H, A))
 
 
 def actuator_force(model: Model, q, lam, u, params, loads):

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 
 from .continuation import Options
 from .kkt import actuator_force, kkt_residual, lagrangian
-from .linalg import determinant, eigvalsh, linear_solve, reduced_hessian
+from .linalg import determinant, linear_solve, reduced_hessian, smallest_eigenvalue
 from .loads import MAX_CORRECTION
 from .mechanisms.pups3 import MODEL, Loads, Params
 from .solution import Status
@@ -32,7 +32,7 @@ def _limit_condition(reason: int, z, rho, params, loads, index):
         return actuator_force(MODEL, q, lam, rho, params, loads)[index]
     H = jax.hessian(lagrangian, argnums=1)(MODEL, q, lam, rho, params, loads)
     S = reduced_hessian(H, jax.jacfwd(MODEL.constraints)(q, rho, params))
-    return eigvalsh(S)[0] if reason == Status.UNSTABLE else determinant(S)
+    return smallest_eigenvalue(S) if reason == Status.UNSTABLE else determinant(S)
 
 
 def limit_load(

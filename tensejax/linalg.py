@@ -153,6 +153,65 @@ def _eigvalsh_jvp(primals, tangents):
     return w, jnp.einsum("ji,jk,ki->i", V, tangents[0], V)
 
 
+def _tridiagonal(S):
+    """The diagonal a and the off-diagonal b of T = P^T S P (S symmetric n x n, P orthogonal): n - 2
+    Householder reflections, each applied from both sides; the eigenvalues are unchanged."""
+    n = S.shape[0]
+    rows = jnp.arange(n)
+    for k in range(n - 2):
+        x = jnp.where(rows > k, S[:, k], 0.0)
+        alpha = -jnp.where(x[k + 1] >= 0, 1.0, -1.0) * jnp.linalg.norm(x)
+        v = x.at[k + 1].add(-alpha)
+        norm = jnp.linalg.norm(v)
+        v = v / jnp.where(norm > 0, norm, 1.0)  # x = 0: the identity
+        S = S - 2.0 * jnp.outer(v, v @ S)
+        S = S - 2.0 * jnp.outer(S @ v, v)
+    return jnp.diagonal(S), jnp.diagonal(S, offset=1)
+
+
+#: bisection steps of :func:`smallest_eigenvalue`: the Gershgorin bracket halved down to 2^-64 of its width
+BISECTIONS = 64
+
+
+def _bisect_smallest(S):
+    """The smallest eigenvalue of the symmetric S as the supremum of the shifts s for which T - s I is
+    positive definite, T the tridiagonal form of S (:func:`_tridiagonal`): bisection of the bracket
+    [Gershgorin's lower bound, min_i T_ii], each step the pivots d_i = a_i - s - b_{i-1}^2 / d_{i-1}
+    of the shifted T (all positive: s lies below the spectrum; Sturm's count, Sylvester's inertia)."""
+    a, b = _tridiagonal(S)
+    if a.shape[0] == 1:
+        return a[0]
+    r = jnp.abs(jnp.concatenate([b, jnp.zeros(1)])) + jnp.abs(jnp.concatenate([jnp.zeros(1), b]))
+    b2 = b * b
+
+    def step(_, bracket):
+        lo, hi = bracket
+        s = 0.5 * (lo + hi)
+        d, below = a[0] - s, a[0] - s > 0
+        for i in range(1, a.shape[0]):
+            d = a[i] - s - b2[i - 1] / jnp.where(d != 0, d, 1.0)
+            below = below & (d > 0)
+        return jnp.where(below, s, lo), jnp.where(below, hi, s)
+
+    lo, hi = jax.lax.fori_loop(0, BISECTIONS, step, (jnp.min(a - r), jnp.min(a)))
+    return 0.5 * (lo + hi)
+
+
+@jax.custom_jvp
+def smallest_eigenvalue(S):
+    """The smallest eigenvalue of the symmetric S (n x n, n > 0) by bisection on its tridiagonal form
+    (:func:`_bisect_smallest`): one reflection per column and a rolled loop of scalar pivots, a far
+    smaller program than the Jacobi sweeps of :func:`eigvalsh` (the stability test of every solve);
+    differentiated as :func:`eigvalsh` is, d lambda = v^T dS v (v from :func:`jacobi_eigh`)."""
+    return _bisect_smallest(S)
+
+
+@smallest_eigenvalue.defjvp
+def _smallest_eigenvalue_jvp(primals, tangents):
+    _, V = jacobi_eigh(primals[0], vectors=True)
+    return smallest_eigenvalue(primals[0]), V[:, 0] @ tangents[0] @ V[:, 0]
+
+
 def positive_definite(S):
     """Whether the symmetric S is positive definite: every pivot of its symmetric elimination (an
     unpivoted LDL^T) is positive (Sylvester's criterion). Only the sign is computed, no eigenvalue."""

@@ -5,7 +5,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tensejax.linalg import determinant, eigvalsh, jacobi_eigh, lu_solve, positive_definite, reduced_hessian
+from tensejax.linalg import (
+    determinant,
+    eigvalsh,
+    jacobi_eigh,
+    lu_solve,
+    positive_definite,
+    reduced_hessian,
+    smallest_eigenvalue,
+)
 
 RNG = np.random.default_rng(7)
 
@@ -68,6 +76,29 @@ def test_jacobi_smallest_eigenvalue_has_the_perturbation_derivative():
     np.testing.assert_allclose(dlam, V[:, 0] @ D @ V[:, 0], rtol=1e-9)
     grad = jax.grad(lambda S: eigvalsh(S)[0])(jnp.asarray(S))  # reverse mode: the transposed rule
     np.testing.assert_allclose(grad, np.outer(V[:, 0], V[:, 0]), atol=1e-10)
+
+
+def test_smallest_eigenvalue_matches_lapack_and_has_the_perturbation_derivative():
+    """Bisection on the tridiagonal form against LAPACK's syevd, to rounding level relative to |S|: random
+    symmetric matrices of the solver's sizes, a zero, a diagonal, a multiple of I (a repeated smallest
+    eigenvalue), and scales 1e-9 and 1e9; the derivative as for :func:`eigvalsh`, forward and reverse."""
+    for n in (1, 2, 6, 12):
+        G = RNG.normal(size=(60, n, n))
+        S = G + np.swapaxes(G, 1, 2)
+        S[0], S[1], S[2] = 0.0, np.diag(RNG.normal(size=n)), 2.5 * np.eye(n)
+        S[3] *= 1e-9
+        S[4] *= 1e9
+        w = np.asarray(jax.jit(jax.vmap(smallest_eigenvalue))(jnp.asarray(S)))
+        truth = np.linalg.eigvalsh(S)
+        scale = np.maximum(np.abs(truth).max(axis=1), 1e-300)
+        assert np.max(np.abs(w - truth[:, 0]) / scale) < 1e-14
+    G = RNG.normal(size=(6, 6))
+    S, D = G + G.T, RNG.normal(size=(6, 6))
+    D = D + D.T
+    V = np.linalg.eigh(S)[1]
+    _, dlam = jax.jvp(smallest_eigenvalue, (jnp.asarray(S),), (jnp.asarray(D),))
+    np.testing.assert_allclose(dlam, V[:, 0] @ D @ V[:, 0], rtol=1e-9)
+    np.testing.assert_allclose(jax.grad(smallest_eigenvalue)(jnp.asarray(S)), np.outer(V[:, 0], V[:, 0]), atol=1e-10)
 
 
 def test_jacobi_eigenvectors_diagonalise():
