@@ -15,7 +15,9 @@ from tensejax import closed, continuation
 from tensejax.batch import map_batched
 
 # A loaded batch with every kind of outcome: converged, folded (m g = 0.02 K), outside the workspace.
-RHO = np.random.default_rng(0).uniform(1.5, 3.0, (10, 3))
+RHO = np.random.default_rng(0).uniform(1.5, 3.0, (100, 3))
+# chunks of 48 points: the program of the force maps (tests/test_forces_map.py, docs/forces.md), compiled once
+CHUNK = 48
 PARAMS = tensejax.Params(m=0.02 / 9.81)
 FIELDS = ("x", "q", "lam", "residual", "min_reduced_hessian_eig", "load_factor", "iterations", "status")
 # Every point runs the same per-point program whatever its chunk or device; XLA may still vectorise a
@@ -53,7 +55,7 @@ def test_map_batched_matches_a_loop_over_points_for_any_shape_and_chunk():
 def test_chunked_solve_equals_one_chunk(reference):
     present = {tensejax.Status(int(c)) for c in reference["status"]}
     assert {tensejax.Status.CONVERGED, tensejax.Status.OUTSIDE_WORKSPACE, tensejax.Status.FOLD} <= present
-    e = tensejax.solve(RHO, PARAMS, chunk=4)  # three programs of 4 points, the last padded
+    e = tensejax.solve(RHO, PARAMS, chunk=CHUNK)  # three chunks of 48 points, the last padded
     assert_same({k: getattr(e, k) for k in FIELDS}, reference)
 
 
@@ -63,17 +65,17 @@ def test_points_that_reach_the_first_pass_cap_run_again_with_the_same_result(ref
     one chunk runs one pass (the second would run a whole chunk again)."""
     one = tensejax.solve(RHO, PARAMS, options=tensejax.Options(first_pass_trips=0))
     assert_same({k: getattr(one, k) for k in FIELDS}, reference)
-    capped = tensejax.solve(RHO, PARAMS, options=tensejax.Options(max_trips=8, first_pass_trips=0), chunk=4)
+    capped = tensejax.solve(RHO, PARAMS, options=tensejax.Options(max_trips=8, first_pass_trips=0), chunk=CHUNK)
     again = np.asarray(capped.status) == tensejax.Status.MAX_TRIPS
     assert 0 < again.sum() < again.size and not np.any(np.asarray(one.status) == tensejax.Status.MAX_TRIPS)
     passes = []
     mapped = continuation.map_points
     monkeypatch.setattr(continuation, "map_points", lambda *a, **k: passes.append(a[2]) or mapped(*a, **k))
-    two = tensejax.solve(RHO, PARAMS, options=tensejax.Options(first_pass_trips=8), chunk=4)  # 3 chunks of 4
+    two = tensejax.solve(RHO, PARAMS, options=tensejax.Options(first_pass_trips=8), chunk=CHUNK)  # 3 chunks
     assert_same({k: getattr(two, k) for k in FIELDS}, reference)
     assert passes == [RHO.shape[:1], (again.sum(),)]  # every point, then the capped ones
     passes.clear()
-    tensejax.solve(RHO, PARAMS, options=tensejax.Options(first_pass_trips=8))  # 10 points, one chunk of 256
+    tensejax.solve(RHO, PARAMS, options=tensejax.Options(first_pass_trips=8))  # 100 points, one chunk of 256
     assert passes == [RHO.shape[:1]]
 
 

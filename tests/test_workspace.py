@@ -62,7 +62,7 @@ def test_solver_inside_and_outside_the_actuator_workspace():
 
 def test_loaded_workspace_without_loads_is_the_unloaded_one():
     # with no load the inverse solution is the closed form (rho exact), so the masks coincide
-    lw = ws.loaded_workspace(PAPER, Params(), spacing=0.5, chunk=128)
+    lw = ws.loaded_workspace(PAPER, Params(), spacing=0.5)  # the default chunk: the inverse program of the CLI tests
     assert lw["unloaded_inside"].sum() > 20
     np.testing.assert_array_equal(lw["inside"], lw["unloaded_inside"])
     assert lw["volume"] == lw["unloaded_volume_same_grid"]
