@@ -148,7 +148,7 @@ def _program(point: Point, flat, chunk: int, devices: tuple):
 def _compiled(point: Point, points, chunk: int, devices: tuple) -> Callable:
     """:func:`_program` of ``point`` for chunks like ``points``: on one device, the program exported to the
     cache (:func:`tensejax.cache.exported`: traced once for every process), else jitted here."""
-    if devices == (jax.devices()[0],):
+    if devices == tuple(jax.local_devices()[:1]):  # one device of this process
         run = exported(
             lambda p: map_batched(point, p, (chunk,), chunk, devices),
             (points,),

@@ -78,7 +78,7 @@ CALLBACK_BACKENDS = ("cpu",)
 self-contained program, e.g. for ``jax.export``)."""
 
 
-def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, opts: Options, status_of):
+def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, opts: Options, status_of, devices=None):
     """:func:`~tensejax.batch.map_points` of a solver's per-point function ``point(*args, values)`` (values:
     :func:`option_values` of ``opts``) in two passes: every point with its trips capped at
     ``opts.first_pass_trips``, then the points whose status (``status_of(output)``) is MAX_TRIPS again with
@@ -87,7 +87,7 @@ def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, op
     of a single pass. One pass where the cap does not apply (0, or not below ``max_trips``), for an empty
     batch, for a batch of one chunk (on every device: a second pass would run a whole chunk again for the
     points it takes, so it cannot end sooner) and under a transformation (the statuses are only known when
-    the program runs).
+    the program runs). ``devices``: as for :func:`~tensejax.batch.map_points` (default: every device).
 
     Under a transformation on a backend of :data:`CALLBACK_BACKENDS` (the CPU), the caller's program
     holds each point's warm start and epilogue only: its :func:`continuation` is called back
@@ -98,15 +98,17 @@ def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, op
     values, n, cap = option_values(opts, shape), math.prod(shape), int(opts.first_pass_trips)
     tracing = traced(args)
     if tracing and n and jax.default_backend() in CALLBACK_BACKENDS:
-        return map_points(Point(_called_back, (point, opts, chunk)), (*args, values), shape, chunk)
-    if tracing or not 0 < cap < opts.max_trips or not n or n <= chunk * len(jax.devices()):
-        return map_points(point, (*args, values), shape, chunk)
-    out = map_points(point, (*args, option_values(opts._replace(max_trips=cap), shape)), shape, chunk)
+        return map_points(Point(_called_back, (point, opts, chunk)), (*args, values), shape, chunk, devices)
+    if tracing or not 0 < cap < opts.max_trips or not n or n <= chunk * len(devices or jax.devices()):
+        return map_points(point, (*args, values), shape, chunk, devices)
+    out = map_points(point, (*args, option_values(opts._replace(max_trips=cap), shape)), shape, chunk, devices)
     again = np.flatnonzero(np.asarray(status_of(out)).reshape(n) == Status.MAX_TRIPS)
     if not again.size:
         return out
     points = lambda a: a.reshape((n,) + a.shape[len(shape) :])  # noqa: E731  (the batch as one axis)
-    rest = map_points(point, jax.tree.map(lambda a: points(np.asarray(a))[again], (*args, values)), again.shape, chunk)
+    rest = map_points(
+        point, jax.tree.map(lambda a: points(np.asarray(a))[again], (*args, values)), again.shape, chunk, devices
+    )
 
     def put(a, b):
         a = np.array(a)

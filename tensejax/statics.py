@@ -98,7 +98,8 @@ def finish(result: Equilibrium, throw: bool) -> Equilibrium:
     return result
 
 
-def _direct(rho, params, loads, start, values):
+def direct_point(rho, params, loads, start, values):
+    """The per-point function of :func:`solve`'s chunk program (also a sweep's: :mod:`tensejax.sweep`)."""
     # start = rho (no start given) is a path of length zero: the same solve as without u_start, in one program
     return solve_direct(MODEL, rho, params, loads, from_values(values), start)
 
@@ -107,7 +108,8 @@ def _inverse(x, params, loads, values):
     return solve_inverse(MODEL, x, params, loads, from_values(values))
 
 
-def _status(e: Equilibrium):
+def status_of(e: Equilibrium):
+    """The statuses of a batch's results (the second pass of :func:`tensejax.continuation.map_solves`)."""
     return e.status
 
 
@@ -136,7 +138,7 @@ def solve(
     rho, params, loads, shape = broadcast_points(rho, "rho", params, forces, tripod)
     opts = solver_options(options, criterion=criterion, tol=tol)
     start = broadcast_to(jnp.asarray(rho if start is None else start, dtype=float), rho.shape)
-    result = map_solves(Point(_direct), (rho, params, loads, start), shape, chunk, opts, _status)
+    result = map_solves(Point(direct_point), (rho, params, loads, start), shape, chunk, opts, status_of)
     return finish(result, throw)
 
 
@@ -157,7 +159,7 @@ def inverse(
     _refuse_traced_throw(throw, x, params, forces, tripod)  # before tracing the solver
     x, params, loads, shape = broadcast_points(x, "x", params, forces, tripod)
     opts = solver_options(options, criterion=criterion, tol=tol)
-    return finish(map_solves(Point(_inverse), (x, params, loads), shape, chunk, opts, _status), throw)
+    return finish(map_solves(Point(_inverse), (x, params, loads), shape, chunk, opts, status_of), throw)
 
 
 def _reattach(inverse, point, params, loads, q, lam, u, eig, ok):

@@ -35,9 +35,9 @@ import numpy as np
 
 from . import statics
 from .batch import DEFAULT_CHUNK as VMAP_CHUNK
-from .batch import jit, map_batched
-from .equilibrium import solve_direct
-from .mechanisms.pups3 import MODEL, Params
+from .batch import Point
+from .continuation import map_solves
+from .mechanisms.pups3 import Params
 from .solution import Status
 from .store import (
     barrier,
@@ -118,14 +118,6 @@ class ChunkSolver(NamedTuple):
     config: dict
 
 
-@jit(static_argnames=("opts",))
-def _solve_local(rho, params, loads, opts):
-
-    fn = lambda r, p, l: solve_direct(MODEL, r, p, l, opts)  # noqa: E731
-    # this process's devices only: under jax.distributed, jax.devices() lists every process's devices
-    return map_batched(fn, (rho, params, loads), rho.shape[:-1], VMAP_CHUNK, devices=jax.local_devices())
-
-
 def pups3(params=None, *, forces=None, tripod=None, options=None, criterion: str | None = None) -> ChunkSolver:
     """The 3-PUPS direct problem (``tensejax.solve``, Sec. 3.1) at every point (rho1, rho2, rho3) of a grid,
     with the same parameters, loads (forces (3, 3) on C1..C3, tripod (3,)) and options everywhere."""
@@ -138,8 +130,11 @@ def pups3(params=None, *, forces=None, tripod=None, options=None, criterion: str
     opts = statics.solver_options(options, criterion=criterion)
 
     def solve(points: np.ndarray):
-        rho, p, loads, _ = statics.broadcast_points(points, "rho", params, forces, tripod)
-        return _solve_local(rho, p, loads, opts)
+        # tensejax.solve's chunk program (a chunk of the sweep runs as its chunks of 256 points, the last
+        # padded), on this process's devices only: under jax.distributed, jax.devices() lists every process's
+        rho, p, loads, shape = statics.broadcast_points(points, "rho", params, forces, tripod)
+        direct = Point(statics.direct_point)
+        return map_solves(direct, (rho, p, loads, rho), shape, VMAP_CHUNK, opts, statics.status_of, jax.local_devices())
 
     config = {
         "solver": "tensejax.solve (3-PUPS direct problem)",

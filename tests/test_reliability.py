@@ -331,13 +331,14 @@ def test_describe_names_only_what_another_process_finds_again():
     from tensejax import cache
     from tensejax.batch import Point
     from tensejax.mechanisms.pups3 import MODEL
-    from tensejax.statics import _direct
+    from tensejax.statics import direct_point
 
     assert (
         cache.describe((1, 2.5, "a", None, True))
         == "builtins.tuple(int:1, float:2.5, str:'a', NoneType:None, bool:True)"
     )
-    assert cache.describe(Point(_direct)) == "tensejax.batch.Point(tensejax.statics._direct, builtins.tuple())"
+    point = "tensejax.batch.Point(tensejax.statics.direct_point, builtins.tuple())"
+    assert cache.describe(Point(direct_point)) == point
     assert cache.describe(MODEL) == cache.describe(MODEL) and "tensejax.mechanisms.pups3.energy" in cache.describe(
         MODEL
     )

@@ -2,9 +2,9 @@
 whether run in one process, in two jax.distributed processes, killed and resumed, or with a corrupted
 chunk recomputed; a folder holding another sweep is refused.
 
-One grid throughout, so that one compiled chunk program (64 points) serves every test: the 7^3 grid of the
-paper's actuator range [1.5, 3]^3, unloaded (the closed form of Sec. 4.1 is then the exact equilibrium),
-343 points in 6 chunks, the last one partial; 54 points lie outside the workspace (S1 <= 0, Eq. 25)."""
+One grid throughout: the 7^3 grid of the paper's actuator range [1.5, 3]^3, unloaded (the closed form of
+Sec. 4.1 is then the exact equilibrium), 343 points in 6 chunks of 64, the last one partial, each solved by
+the chunk program of tensejax.solve (256 points, padded); 54 points lie outside the workspace (S1 <= 0, Eq. 25)."""
 
 import json
 import os
