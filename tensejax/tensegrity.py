@@ -23,7 +23,7 @@ import numpy as np
 
 from . import structure as description
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, broadcast_to, jit, map_points
-from .continuation import Options, from_values, map_solves
+from .continuation import Options, from_values, map_solves, option_values
 from .equilibrium import detached_unless, solve_direct, solve_inverse
 from .kkt import kkt_residual, reduced_hessian_min_eig
 from .mechanisms import nodal
@@ -92,9 +92,10 @@ def _scales(s: description.Structure) -> tuple[float, float]:
     return float(np.mean(lengths)), float(np.mean(k)) if k else 1.0
 
 
-@jit(static_argnames=("model", "ell", "k", "opts"))
-def _relax(model, q0, u, params, loads, ell, k, opts):
-    return relax(model, q0, u, params, loads, ell=ell, k=k, opts=opts)
+@jit(static_argnames=("model", "ell", "k"))
+def _relax(model, q0, u, params, loads, ell, k, values):
+    # the options as data (option_values): one program for a structure whatever its options
+    return relax(model, q0, u, params, loads, ell=ell, k=k, opts=from_values(values))
 
 
 def prepare(s, *, options: Options | None = None) -> Tensegrity:
@@ -113,7 +114,7 @@ def _prepared(text: str, opts: Options) -> Tensegrity:
     lay = nodal.layout(s)
     params, loads, u = nodal.params_of(s), jnp.asarray(s.loads, dtype=float), nodal.inputs_of(s)
     ell, k = _scales(s)
-    r = _relax(nodal.model(lay), jnp.zeros(lay.n_q), u, params, loads, ell, k, opts)
+    r = _relax(nodal.model(lay), jnp.zeros(lay.n_q), u, params, loads, ell, k, option_values(opts))
     q_ref = r.z[: lay.n_q]
     return Tensegrity(
         structure=s,
