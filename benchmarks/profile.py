@@ -6,11 +6,11 @@ Each phase of the solver runs alone as a program of its own, batched as the solv
 multipliers), one linearisation (F, the KKT matrix J = dF/dz and dF/dt, Eq. 14), the LU solve with the
 first increment's 13 right-hand sides and a Newton trip's 2, one residual (a Broyden step), the
 admissibility checks (taut cables, compressed actuators, pivots of the reduced Hessian, Sec. 4.8) and the
-epilogue (the KKT matrix, the smallest reduced-Hessian eigenvalue by Jacobi rotations, actuator forces).
+epilogue (the KKT matrix, the smallest reduced-Hessian eigenvalue by bisection, actuator forces).
 Their sum weighted by how often a point needs them is set beside the whole solve.
 
 Flops per equilibrium: XLA's cost analysis of the loop-free phases, the textbook count of the LU
-(2/3 n^3 + 2 n^2 r) and of the Jacobi sweeps (the loops, which the cost analysis counts once); the
+(2/3 n^3 + 2 n^2 r) and of the bisection steps (a rolled loop, which the cost analysis counts once); the
 float64 peak is a dense matmul measured in the same run.
 
     python benchmarks/profile.py [--n 4096] [--repeat 5] [--out FILE]
@@ -33,7 +33,6 @@ from tensejax.mechanisms.pups3 import MODEL, Params, zero_loads
 
 N_Z = MODEL.n_q + MODEL.n_constraints  # 12 unknowns
 N_REDUCED = MODEL.n_q - MODEL.n_constraints  # 6: the reduced Hessian
-SWEEPS = 8  # jacobi_eigh's default
 
 
 def phases(params):
@@ -85,9 +84,10 @@ def lu_flops(n: int, r: int) -> float:
     return 2.0 / 3.0 * n**3 + 2.0 * n**2 * r
 
 
-def jacobi_flops(n: int, sweeps: int) -> float:
-    """Per rotation: the angle (~20 flops) and 6 flops for each of the 2 (n - 2) updated entries."""
-    return sweeps * n * (n - 1) / 2 * (20 + 12 * (n - 2))
+def bisection_flops(n: int) -> float:
+    """linalg.smallest_eigenvalue's loop: per step the midpoint (2 flops), the first pivot (1) and 3 for
+    each of the n - 1 others (a_i - s - b_(i-1)^2 / d_(i-1))."""
+    return linalg.BISECTIONS * (3 + 3 * (n - 1))
 
 
 def peak_gflops(repeat: int) -> float:
@@ -120,7 +120,7 @@ def main() -> None:
         single = tj.jit(fn).lower(z[0], rho[0], J[0]).compile().cost_analysis()
         flops[name] = float(single.get("flops", 0.0))
     flops["lu_13_rhs"], flops["lu_2_rhs"] = lu_flops(N_Z, 13), lu_flops(N_Z, 2)
-    flops["epilogue"] += jacobi_flops(N_REDUCED, SWEEPS)  # the sweeps are one rolled loop
+    flops["epilogue"] += bisection_flops(N_REDUCED)  # the bisection is one rolled loop
 
     # what a point that converges in the first increment costs: the warm start, the first increment
     # (linearisation at the reference, LU with 13 right-hand sides, checks, Broyden steps = residuals),
