@@ -66,8 +66,15 @@ jax.monitoring.register_event_duration_secs_listener(_on_event)
 # ``--dist loadfile --no-loadscope-reorder``): the two that start the workers compile different programs
 # (two workers that start with the same program both compile it: the cache has no entry until one has
 # finished), and the tests that compile the programs of notebooks 06 (the structures) and 08 (the Pareto
-# front's gradient) run before the notebooks, which then load them.
-FIRST = ("tests/test_batch.py", "tests/test_structures.py", "tests/test_reinforced.py", "tests/test_tradeoff.py")
+# front's gradient) run before the notebooks, which then load them. The notebooks (the largest file, ~200 s)
+# come next, so that the small files fill both workers at the end.
+FIRST = (
+    "tests/test_batch.py",
+    "tests/test_structures.py",
+    "tests/test_reinforced.py",
+    "tests/test_tradeoff.py",
+    "tests/test_notebooks.py",
+)
 LAST = ("tests/test_docs.py",)
 
 
