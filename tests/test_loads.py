@@ -11,11 +11,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.linalg
 
 import tensejax
 from tensejax import Params, Status, loads
 from tensejax.cli import run
-from tensejax.kkt import kkt_residual
+from tensejax.kkt import kkt_matrix, kkt_residual
+from tensejax.limit import limit_load
 from tensejax.loads import REASONS, allowable_forces, continuation_options, default_grid, direction
 from tensejax.mechanisms.pups3 import MODEL, Loads
 
@@ -159,3 +161,30 @@ def test_cli_direction_matches_grid(capsys):
 def test_cli_invalid_input_exits_2(argv, capsys):
     assert run(argv) == 2
     assert capsys.readouterr().err.startswith("error:")
+
+
+def test_limit_load_at_a_loss_of_stability_is_where_the_smallest_eigenvalue_vanishes():
+    """Straight down at rho = (2, 2, 2) the exact criterion stops where stability is lost (the symmetric
+    bifurcation of test_downward_bifurcation; elsewhere the limits are folds and slack cables):
+    limit_load's Newton on the KKT system extended by the smallest reduced-Hessian eigenvalue lands inside
+    the bracket of allowable_forces; just below it the equilibrium is stable with an eigenvalue that NumPy's
+    eigvalsh of Z^T H Z (Z from SciPy's null_space) puts near zero, just above it the continuation stops as
+    UNSTABLE."""
+    rho = RHO
+    r = allowable_forces(rho, v1=[0.0], v2=[-np.pi / 2], criterion="exact", f_max=F_MAX, resolution=RES)
+    assert r.reason[0, 0] == "unstable"
+    bracket = float(r.max_force[0, 0])
+    f = float(limit_load(rho, Params(), loads.DOWN, reason=Status.UNSTABLE, guess=bracket))
+    assert bracket <= f <= bracket + 2 * RES
+    below, above = (tensejax.solve(rho, Params(), tripod=s * f * loads.DOWN) for s in (1 - 1e-6, 1 + 1e-6))
+    assert int(below.status) == Status.CONVERGED and int(above.status) == Status.UNSTABLE
+    z = jnp.concatenate([below.q, below.lam])
+    at = Loads(jnp.zeros((3, 3)), jnp.asarray((1 - 1e-6) * f * loads.DOWN))
+    J = np.asarray(
+        tensejax.jit(kkt_matrix, static_argnums=(0, 1))(MODEL, False, z, (jnp.asarray(rho), Params(), at))[1]
+    )
+    Z = scipy.linalg.null_space(J[9:12, :9])
+    eig = np.linalg.eigvalsh(Z.T @ J[:9, :9] @ Z)[0]
+    unloaded = float(tensejax.solve(rho, Params()).min_reduced_hessian_eig)
+    assert 0 < eig < 1e-4 * unloaded  # O(1e-6 f) of a slope of order one: it vanishes at the limit
+    np.testing.assert_allclose(float(below.min_reduced_hessian_eig), eig, rtol=1e-6, atol=1e-14)
