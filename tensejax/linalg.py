@@ -71,16 +71,23 @@ def linear_solve(M, B):
     )
 
 
+def _reflector(x, k: int):
+    """The unit vector v (zero above entry k) of the Householder reflection I - 2 v v^T that maps x's
+    entries from k on onto a multiple of e_k; v = 0 (the identity) where those entries are all zero."""
+    x = jnp.where(jnp.arange(x.shape[0]) >= k, x, 0.0)
+    alpha = -jnp.where(x[k] >= 0, 1.0, -1.0) * jnp.linalg.norm(x)
+    v = x.at[k].add(-alpha)
+    norm = jnp.linalg.norm(v)
+    return v / jnp.where(norm > 0, norm, 1.0)
+
+
 def tangent_basis(A):
     """Orthonormal basis Z (n, n - m) of null(A), A (m, n) of full row rank: Householder reflections
     P_k turn A^T into [R; 0], and Z is the trailing n - m columns of P_1 ... P_m."""
     m, n = A.shape
     V, Q = A.T, jnp.eye(n)
     for k in range(m):
-        x = V[k:, k]
-        alpha = -jnp.where(x[0] >= 0, 1.0, -1.0) * jnp.linalg.norm(x)
-        v = jnp.zeros(n).at[k:].set(x.at[0].add(-alpha))
-        v = v / jnp.linalg.norm(v)
+        v = _reflector(V[:, k], k)
         V = V - 2.0 * jnp.outer(v, v @ V)
         Q = Q - 2.0 * jnp.outer(Q @ v, v)
     return Q[:, m:]
@@ -156,14 +163,8 @@ def _eigvalsh_jvp(primals, tangents):
 def _tridiagonal(S):
     """The diagonal a and the off-diagonal b of T = P^T S P (S symmetric n x n, P orthogonal): n - 2
     Householder reflections, each applied from both sides; the eigenvalues are unchanged."""
-    n = S.shape[0]
-    rows = jnp.arange(n)
-    for k in range(n - 2):
-        x = jnp.where(rows > k, S[:, k], 0.0)
-        alpha = -jnp.where(x[k + 1] >= 0, 1.0, -1.0) * jnp.linalg.norm(x)
-        v = x.at[k + 1].add(-alpha)
-        norm = jnp.linalg.norm(v)
-        v = v / jnp.where(norm > 0, norm, 1.0)  # x = 0: the identity
+    for k in range(S.shape[0] - 2):
+        v = _reflector(S[:, k], k + 1)
         S = S - 2.0 * jnp.outer(v, v @ S)
         S = S - 2.0 * jnp.outer(S @ v, v)
     return jnp.diagonal(S), jnp.diagonal(S, offset=1)

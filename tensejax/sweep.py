@@ -131,7 +131,7 @@ def pups3(params=None, *, forces=None, tripod=None, options=None, criterion: str
 
     def solve(points: np.ndarray):
         # tensejax.solve's chunk program (a chunk of the sweep runs as its chunks of 256 points, the last
-        # padded), on this process's devices only: under jax.distributed, jax.devices() lists every process's
+        # padded), on this process's devices only (under jax.distributed, jax.devices() lists every process's)
         rho, p, loads, shape = statics.broadcast_points(points, "rho", params, forces, tripod)
         direct = Point(statics.direct_point)
         return map_solves(direct, (rho, p, loads, rho), shape, VMAP_CHUNK, opts, statics.status_of, jax.local_devices())
