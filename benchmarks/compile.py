@@ -15,14 +15,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
 import tempfile
 import time
 
-from report import emit  # benchmarks/report.py, beside this script
+from report import emit, machine  # benchmarks/report.py, beside this script
 
 FIRST_CALL = """
 import json, time
@@ -108,11 +107,11 @@ def main() -> None:
         }
     result = {
         "benchmark": "first-call compile and `tensejax " + " ".join(COMMAND) + "` end to end",
-        "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "python": platform.python_version()},
+        "machine": machine(),
         "first_call": first,
         "cli_end_to_end": e2e,
         "jacfwd_of_solve": gradient,
-        "targets": {"first_call_s": 5.0, "cli_s": 3.0},
+        "targets": {"first_call_s": 5.0, "cli_warm_cache_s": 2.0, "cli_no_cache_s": 6.0},
     }
     emit(result, args.out)
 

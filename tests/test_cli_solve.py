@@ -109,6 +109,7 @@ def test_table_output(capsys):
         ["inverse", "--x", "0", "0", "-1"],
         ["inverse", "--x", "0", "nan", "1"],
         ["inverse", "--x", "0", "0"],
+        ["reproduce", "--jobs", "0"],
         ["solve"],
     ],
 )

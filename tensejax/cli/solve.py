@@ -160,8 +160,10 @@ def _cmd_reproduce(args) -> int:
     from .. import report
     from ..progress import Progress
 
+    if args.jobs is not None and args.jobs < 1:
+        raise InvalidInput(f"--jobs must be at least 1, got {args.jobs}")
     with Progress("reproduce", len(report.SECTIONS), delay=0.0) as bar:
-        result = report.reproduce(args.out, progress=bar)
+        result = report.reproduce(args.out, progress=bar, jobs=args.jobs)
     if args.json:
         print_json(result)
     else:
@@ -179,8 +181,16 @@ def add_reproduce(sub) -> None:
         help="reproduce the paper: figures 5-9, figures beyond it, and the paper-versus-tensejax report",
         description="Recompute everything the paper computes, with the paper's parameters (K = 1, L = sqrt(2)/2, "
         "psi = [2, 2, 2], actuator range [1.5, 3]), and write fig5..fig9 (PNG and PDF), the figures the paper could "
-        "not make, report.md and report.json into --out. Nothing to configure.",
+        "not make, report.md and report.json into --out. Nothing to configure (--jobs only chooses how many processes "
+        "share the work).",
     )
     p.add_argument("--out", default="reproduce-out", help="output folder (default reproduce-out)")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=None,
+        help="processes running the report's two groups of sections side by side (default 2 where there are "
+        "two cores or more; 1: every section in this process)",
+    )
     p.add_argument("--json", action="store_true", help="print the report rows as JSON")
     p.set_defaults(run=_cmd_reproduce)

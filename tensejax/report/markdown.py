@@ -22,8 +22,8 @@ def write_report(rows: list[dict], figures: list[str], out: str, meta: dict) -> 
     lines = [
         "# tensejax versus Arsenault & Gosselin, 3-PUPS",
         "",
-        f"Computed by `tensejax reproduce` ({meta['date']}, {meta['machine']}, jax {meta['jax']}); "
-        "every number below was computed by this run. Seconds per section: "
+        f"Computed by `tensejax reproduce` ({meta['date']}, {meta['machine']}, jax {meta['jax']}, "
+        f"{meta['jobs']} processes); every number below was computed by this run. Seconds per section: "
         + ", ".join(f"{k} {v:g}" for k, v in meta["seconds"].items())
         + ".",
         "",

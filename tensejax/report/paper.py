@@ -17,13 +17,24 @@ from .context import Context, row, save
 # --- Sec. 4.1-4.2 and 4.7: the closed forms against the numerical equilibria ------------------------
 
 
+def unloaded_sample(p, n: int = 1000, seed: int = 0) -> tuple[np.ndarray, object]:
+    """``n`` random actuator inputs in [1.5, 3]^3 inside the workspace (S1 > 0, Eq. 25) and their unloaded
+    equilibria, reached by the paper's actuator-path continuation from psi_0 = [2, 2, 2] (Sec. 3.1), so
+    that the numerical equilibria are not seeded with the closed forms they are compared with."""
+    rho = np.random.default_rng(seed).uniform(1.5, 3.0, (4 * n, 3))
+    inside = np.asarray(jax.vmap(closed.S1, (0, None))(jnp.asarray(rho), p.L)) > 0
+    rho = rho[inside][:n]
+    return rho, statics.solve(rho, p, start=np.full(3, 2.0))
+
+
 def section_closed_forms(ctx: Context) -> tuple[list[dict], list[str]]:
-    """Eq. 1, Sec. 4.1 (xi_i and pure translation), Eqs. 22-28, Eqs. 39-40 on the sample of ``ctx``."""
+    """Eq. 1, Sec. 4.1 (xi_i and pure translation), Eqs. 22-28, Eqs. 39-40 on an :func:`unloaded_sample`."""
     p = ctx.params
-    ok = np.asarray(ctx.eq.status) == 0
-    n = len(ctx.rho)
-    e = jax.tree.map(lambda a: np.asarray(a)[ok], ctx.eq)
-    rho = ctx.rho[ok]
+    rho, eq = unloaded_sample(p)
+    ok = np.asarray(eq.status) == 0
+    n = len(rho)
+    e = jax.tree.map(lambda a: np.asarray(a)[ok], eq)
+    rho = rho[ok]
     A, C = e.nodes["A"], e.nodes["C"]
     # rotation of the effector triangle relative to the base triangle about Z (Eq. 1)
     a0, c0 = A - A.mean(axis=1, keepdims=True), C - C.mean(axis=1, keepdims=True)
