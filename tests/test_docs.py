@@ -2,7 +2,9 @@
 
 - Every fenced ```python block runs, each in a fresh namespace, in a scratch folder that holds a link
   to ``tensejax/`` (so that ``tensejax/examples/...`` paths resolve). A block preceded by the line
-  ``<!-- no-test -->`` is skipped; blocks that are not meant to run are fenced as ```text.
+  ``<!-- no-test -->`` is skipped; blocks that are not meant to run are fenced as ```text. A block
+  preceded by ``<!-- run by tests/FILE.py -->`` is run by that file instead (it finds the block by the
+  marker and checks what the block computes; here: that the file does so).
 - Every ``tensejax ...`` command line in a ```bash block parses with the real parser (nothing is run),
   and every ``python script.py`` it names exists.
 - Every ```json block is valid JSON; one that describes a structure passes its validation.
@@ -38,6 +40,7 @@ RUN_ALL = os.environ.get("TENSEJAX_DOCS_ALL", "") not in ("", "0")
 
 SHELLS = {"bash", "sh", "shell", "console"}
 NO_TEST = "<!-- no-test -->"
+RUN_BY = re.compile(r"<!-- run by (tests/[\w/]+\.py) -->")
 
 
 class Block(NamedTuple):
@@ -46,6 +49,7 @@ class Block(NamedTuple):
     lang: str
     code: str
     skip: bool
+    run_by: str | None  # the test file that runs it (RUN_BY)
 
 
 def blocks(page: Path) -> list[Block]:
@@ -63,7 +67,8 @@ def blocks(page: Path) -> list[Block]:
         while end < len(lines) and not lines[end].strip().startswith(fence):
             end += 1
         body = "\n".join(line[len(indent) :] if line.startswith(indent) else line for line in lines[i + 1 : end])
-        found.append(Block(page, i + 1, lang.lower(), textwrap.dedent(body), prev == NO_TEST))
+        run_by = m.group(1) if (m := RUN_BY.fullmatch(prev)) else None
+        found.append(Block(page, i + 1, lang.lower(), textwrap.dedent(body), prev == NO_TEST, run_by))
         i = end + 1
     return found
 
@@ -73,7 +78,7 @@ def _id(b: Block) -> str:
 
 
 ALL = [b for page in PAGES for b in blocks(page)]
-PYTHON = [b for b in ALL if b.lang == "python"]
+PYTHON = [b for b in ALL if b.lang == "python" and b.run_by is None]
 SHELL = [b for b in ALL if b.lang in SHELLS]
 
 
@@ -98,6 +103,15 @@ def test_python_block_runs(block: Block, scratch, monkeypatch):
     code = compile(block.code, _id(block), "exec")
     with contextlib.redirect_stdout(io.StringIO()):
         exec(code, {"__name__": "__main__"})  # a fresh namespace per block
+
+
+@pytest.mark.parametrize("block", [b for b in ALL if b.run_by], ids=_id)
+def test_blocks_run_by_a_test_file_are_found_there(block: Block):
+    """The file named by a block's marker finds the block by that marker (and runs it)."""
+    assert block.lang == "python"
+    marker = f"<!-- run by {block.run_by} -->"
+    assert marker in (ROOT / block.run_by).read_text(encoding="utf-8")
+    assert block.page.read_text(encoding="utf-8").count(marker) == 1  # the block it finds is this one
 
 
 # --- shell blocks: command lines parse ------------------------------------------------------------

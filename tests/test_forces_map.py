@@ -7,19 +7,20 @@ inverse-statics shape (``POSE_CHUNK``) for every slice.
 """
 
 import json
+from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
-from tensejax import Params, inverse, jit, statics
+from tensejax import Params, inverse
 from tensejax.cli import run
-from tensejax.limit import SMOOTH_LIMITS, limit_load
-from tensejax.loads import DOWN, allowable_forces
+from tensejax.limit import SMOOTH_LIMITS
 from tensejax.mechanisms import pups3_closed as closed
 from tensejax.slices import force_map
 
 Z = 2.0
+RUN_HERE = "<!-- run by tests/test_forces_map.py -->"
 RES = 1e-4  # the default resolution: the map and a lone pose bracket the same limit to within it
 
 
@@ -101,27 +102,28 @@ def test_cli_map_invalid_input_exits_2(argv, capsys):
     assert capsys.readouterr().err.startswith("error:")
 
 
+def guide_example() -> str:
+    """The example of docs/forces.md marked ``RUN_HERE`` (tests/test_docs.py leaves it to this file)."""
+    page = (Path(__file__).resolve().parents[1] / "docs" / "forces.md").read_text(encoding="utf-8")
+    return page.split(RUN_HERE, 1)[1].split("```python\n", 1)[1].split("\n```", 1)[0]
+
+
 def test_payload_is_differentiable_in_L():
-    """The payload at one pose as a smooth root (``limit_load``: Newton on the KKT system extended by the
-    limiting condition, here a fold: the reduced Hessian's determinant), differentiated through the inverse
-    statics to the pose (solved eagerly, made differentiable by ``statics.differentiable``) and
+    """The guide's example (docs/forces.md, run here so that its program compiles once in the suite): the
+    payload at one pose as a smooth root (``limit_load``: Newton on the KKT system extended by the limiting
+    condition, here a fold: the reduced Hessian's determinant), differentiated through the inverse statics
+    to the pose (solved eagerly, made differentiable by ``statics.differentiable``) and
     jax.lax.custom_root, against central differences of the same root (h = 1e-5: truncation ~h^2, the roots
     converged to ~1e-12). Its value lies in the bracket of allowable_forces."""
-    x = np.array([1.1133576903, 0.0, Z])  # a pose of the 3 x 3 map; its payload limit is a fold
-    rho = np.asarray(jax.vmap(closed.inverse, (0, None))(x[None], Params().L))[0]
-    r = allowable_forces(rho, Params(), v1=[0.0], v2=[-np.pi / 2])
-    reason, guess = int(r.status[0, 0]), float(r.max_force[0, 0])
-    assert reason in SMOOTH_LIMITS
-
-    def payload(L, pose):
-        p = Params(L=L)
-        rho = statics.differentiable(pose, x, p, inverse=True).rho
-        return limit_load(rho, p, DOWN, reason=reason, guess=guess)
-
-    f = jit(jax.value_and_grad(payload))  # one program for the value and the derivative
-    at = lambda L: f(L, inverse(x, Params(L=L)))  # noqa: E731
+    ns = {"__name__": "__main__"}
+    exec(compile(guide_example(), "docs/forces.md", "exec"), ns)
+    assert ns["x"].tolist() == [1.1133576903, 0.0, Z]  # a pose of the 3 x 3 map; its payload limit is a fold
+    assert ns["reason"] in SMOOTH_LIMITS
+    guess, f = ns["guess"], ns["value_and_slope"]  # one program for the value and the derivative
+    at = lambda L: f(L, inverse(ns["x"], Params(L=L)))  # noqa: E731
     L0, h = 0.5**0.5, 1e-5
     value, grad = (float(v) for v in at(L0))
+    assert (value, grad) == (float(ns["value"]), float(ns["slope"]))
     assert guess <= value <= guess + RES
     fd = (float(at(L0 + h)[0]) - float(at(L0 - h)[0])) / (2 * h)
     assert grad == pytest.approx(fd, rel=1e-5)
