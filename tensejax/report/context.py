@@ -11,8 +11,8 @@ from ..mechanisms.pups3 import Params
 
 
 class Context(NamedTuple):
-    """What every row and figure shares: the paper's parameters and the output folder (a section runs in
-    a process of its own: the context is all it is given)."""
+    """What every row and figure shares: the paper's parameters and the output folder (a section may run in
+    another process: the context is all it is given)."""
 
     params: Params
     out: str
