@@ -67,7 +67,7 @@ def blocks(page: Path) -> list[Block]:
         while end < len(lines) and not lines[end].strip().startswith(fence):
             end += 1
         body = "\n".join(line[len(indent) :] if line.startswith(indent) else line for line in lines[i + 1 : end])
-        run_by = m.group(1) if (m := RUN_BY.fullmatch(prev)) else None
+        run_by = marked.group(1) if (marked := RUN_BY.fullmatch(prev)) else None
         found.append(Block(page, i + 1, lang.lower(), textwrap.dedent(body), prev == NO_TEST, run_by))
         i = end + 1
     return found

@@ -65,9 +65,10 @@ def reproduce(out: str, progress=None, jobs: int | None = None) -> dict:
             others = [pool.submit(_run, group, ctx) for group in GROUPS[1:]]
             done = _run(GROUPS[0], ctx, progress)
             for future in concurrent.futures.as_completed(others):
-                done |= future.result()
+                group = future.result()
+                done |= group
                 if progress is not None:
-                    progress.update(len(future.result()))
+                    progress.update(len(group))
     rows, figures, seconds = [], [], {}
     for section in SECTIONS:
         name = section.__name__.removeprefix("section_")
