@@ -188,3 +188,50 @@ def test_limit_load_at_a_loss_of_stability_is_where_the_smallest_eigenvalue_vani
     unloaded = float(tensejax.solve(rho, Params()).min_reduced_hessian_eig)
     assert 0 < eig < 1e-4 * unloaded  # O(1e-6 f) of a slope of order one: it vanishes at the limit
     np.testing.assert_allclose(float(below.min_reduced_hessian_eig), eig, rtol=1e-6, atol=1e-14)
+
+
+# at these lengths the exact criterion's limits include slack cables and actuators going into tension
+SKEWED = np.array([1.5, 2.5, 2.5])
+
+
+@pytest.fixture(scope="module")
+def skewed():
+    return allowable_forces(SKEWED, v1=V1, v2=V2, criterion="exact", f_max=F_MAX, resolution=RES)
+
+
+@jax.jit
+def _model_derivatives(q, rho, at):
+    """d phi/dq, dU/dq, d phi/drho and dU/drho of the model alone (Eq. 14's pieces, not the solver's)."""
+    return (
+        jax.jacfwd(MODEL.constraints)(q, rho, Params()),
+        jax.grad(MODEL.energy)(q, rho, Params(), at),
+        jax.jacfwd(MODEL.constraints, argnums=1)(q, rho, Params()),
+        jax.grad(MODEL.energy, argnums=1)(q, rho, Params(), at),
+    )
+
+
+@pytest.mark.parametrize("reason", [Status.CABLE_SLACK, Status.ACTUATOR_IN_TENSION], ids=lambda r: r.name.lower())
+def test_limit_load_where_a_cable_slackens_or_an_actuator_goes_into_tension(skewed, reason):
+    """At the first direction of the skewed pose where allowable_forces stops for ``reason``: limit_load's
+    Newton on the KKT system extended by that cable's multiplier (that actuator's force) lands inside the
+    bracket; just below it the equilibrium is CONVERGED with the multiplier (force) near zero, as least
+    squares on the model's own gradients puts it (lambda from A^T lambda = -dU/dq at the solver's q; the
+    actuator force dU/drho + lambda . dphi/drho), and just above it the continuation stops with ``reason``."""
+    i, j = np.argwhere(skewed.reason == reason.name.lower())[0]
+    d, bracket = direction(V1[i], V2[j]), float(skewed.max_force[i, j])
+    f = float(limit_load(SKEWED, Params(), d, reason=reason, guess=bracket))
+    assert bracket <= f <= bracket + 2 * RES
+    below, above = (tensejax.solve(SKEWED, Params(), tripod=s * f * d) for s in (1 - 1e-6, 1 + 1e-6))
+    assert int(below.status) == Status.CONVERGED and int(above.status) == reason
+    at = Loads(jnp.zeros((3, 3)), jnp.asarray((1 - 1e-6) * f * d))
+    A, dU_dq, dphi_drho, dU_drho = (np.asarray(a) for a in _model_derivatives(below.q, jnp.asarray(SKEWED), at))
+    lam = np.linalg.lstsq(A.T, -dU_dq, rcond=None)[0]
+    force = dU_drho + lam @ dphi_drho
+    unloaded = tensejax.solve(SKEWED, Params())
+    if reason == Status.CABLE_SLACK:
+        independent, engine, scale = lam, np.asarray(below.lam), float(np.min(unloaded.lam))
+    else:
+        independent, engine, scale = force, np.asarray(below.actuator_force), float(np.min(unloaded.actuator_force))
+    k = int(np.argmin(independent))
+    assert 0 < independent[k] < 1e-4 * scale  # O(1e-6 f) of a slope of order one: it vanishes at the limit
+    np.testing.assert_allclose(engine, independent, rtol=1e-6, atol=1e-12)
