@@ -10,14 +10,12 @@ the two gradients and the machine.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from report import emit  # benchmarks/report.py, beside this script
+from report import emit, machine  # benchmarks/report.py, beside this script
 
 from tensejax import design as D
 
@@ -80,12 +78,7 @@ def main(argv=None) -> dict:
         "objective_fd_run": float(v_fd),
         "failed_points": int(jnp.sum(~D.analysis(p, d).converged)),
         "repeat": args.repeat,
-        "machine": {
-            "platform": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "jax": jax.__version__,
-            "device": str(jax.devices()[0]),
-        },
+        "machine": machine(),
     }
     emit(result, args.out)
     return result

@@ -12,15 +12,13 @@ loaded problem from the warm start. SciPy runs on a subset; its per-point time i
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from report import emit  # benchmarks/report.py, beside this script
+from report import emit, machine  # benchmarks/report.py, beside this script
 
 import tensejax as tj
 from tensejax import closed
@@ -148,14 +146,7 @@ def main() -> None:
         "tensejax_over_optimistix": t_ox / t_tj,
         "tensejax_over_scipy": t_sp * args.n / t_tj,
     }
-    res["machine"] = {
-        "platform": platform.platform(),
-        "processor": platform.processor(),
-        "cpu_count": os.cpu_count(),
-        "jax": jax.__version__,
-        "backend": jax.default_backend(),
-        "device": str(jax.devices()[0]),
-    }
+    res["machine"] = machine()
     emit(res, args.out)
 
 

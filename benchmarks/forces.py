@@ -16,15 +16,13 @@ tensejax's paper-criterion limits on the same directions.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.optimize
-from report import emit  # benchmarks/report.py, beside this script
+from report import emit, machine  # benchmarks/report.py, beside this script
 
 import tensejax
 from tensejax.kkt import actuator_force, kkt_residual
@@ -78,7 +76,7 @@ def main() -> None:
     v1, v2 = default_grid(72, 36)
     n = v1.size * v2.size
     size = -(-n // -(-n // 256))  # the chunk allowable_forces uses for n directions
-    out = {"machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "jax": jax.__version__}}
+    out = {"machine": machine()}
     for criterion in ("exact", "paper"):
         t0 = time.perf_counter()
         allowable_forces(v1=v1[: size // 4], v2=v2[:4], criterion=criterion)  # compile the chunk shape

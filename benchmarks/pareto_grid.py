@@ -2,19 +2,16 @@
 problems (tensejax.tradeoff) solved with n = 3 and n = 4 points per side (27 and 64 equilibria per design),
 then each optimum re-evaluated on the finer grid.
 
-    python benchmarks/pareto_grid.py [--weights 0.3 0.5 0.7] [--grids 3 4] [--steps 40]
+    python benchmarks/pareto_grid.py [--weights 0.3 0.5 0.7] [--grids 3 4] [--steps 40] [--out FILE]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import time
 
-import jax
 import numpy as np
+from report import emit, machine  # benchmarks/report.py, beside this script
 
 from tensejax import front, tradeoff
 
@@ -24,8 +21,9 @@ def main():
     ap.add_argument("--weights", type=float, nargs="+", default=[0.3, 0.5, 0.7])
     ap.add_argument("--grids", type=int, nargs="+", default=[3, 4])
     ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args()
-    out = {"machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "jax": jax.__version__}}
+    out = {"machine": machine()}
     finest = tradeoff.Setup(grid=max(args.grids))
     for n in args.grids:
         t = time.perf_counter()
@@ -45,7 +43,7 @@ def main():
                 for d, f in zip(r["designs"], on_finest, strict=True)
             ],
         }
-    print(json.dumps(out, indent=1))
+    emit(out, args.out)
 
 
 if __name__ == "__main__":

@@ -11,12 +11,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import subprocess
 import sys
 
-from report import emit  # benchmarks/report.py, beside this script
+from report import emit, machine  # benchmarks/report.py, beside this script
 
 CHILD = """
 import json, resource, sys, time
@@ -57,7 +55,7 @@ def main() -> None:
     result = {
         "benchmark": "scaling of tensejax.solve, m g = 0.02 K, float64",
         "rho_range": args.rho_range,
-        "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "python": platform.python_version()},
+        "machine": machine(),
         "rows": rows,
     }
     emit(result, args.out)

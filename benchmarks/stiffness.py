@@ -12,14 +12,12 @@ finite-difference error against the exact values inside the workspace.
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
 
 import jax
 import numpy as np
-from report import emit  # benchmarks/report.py, beside this script
+from report import emit, machine  # benchmarks/report.py, beside this script
 
 from tensejax import Params, inverse, stiffness
 
@@ -76,13 +74,7 @@ def main() -> None:
             "median": [float(v) for v in np.median(err, axis=0)],
             "axes": ["x", "y", "z"],
         },
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor(),
-            "cpu_count": os.cpu_count(),
-            "jax": jax.__version__,
-            "devices": [str(d) for d in jax.devices()],
-        },
+        "machine": machine(),
     }
     emit(result, args.out)
 

@@ -91,7 +91,7 @@ def main() -> None:
     disk = sum(p.stat().st_size for p in folder.iterdir() if p.is_file())
     result = {
         "benchmark": "streamed sweep of tensejax.solve (tensejax.sweep), m g = 0.02 K, float64",
-        "machine": machine() | {"jax": __import__("jax").__version__, "date": time.strftime("%Y-%m-%d %H:%M UTC")},
+        "machine": machine(),
         "compilation_cache": cache,
         "points": grid.size,
         "chunk": summary["chunk"],

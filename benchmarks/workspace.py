@@ -12,15 +12,13 @@ equilibrium. Prints JSON; times are warm (after a compile run), best of the repe
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.optimize
-from report import emit  # benchmarks/report.py, beside this script
+from report import emit, machine  # benchmarks/report.py, beside this script
 
 import tensejax
 from tensejax import Params, Status
@@ -91,7 +89,7 @@ def main():
     ap.add_argument("--out")
     args = ap.parse_args()
     r = ws.Range()
-    res = {"machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(), "jax": jax.__version__}}
+    res = {"machine": machine()}
 
     t_slices, v = best_of(lambda: ws.volume(r, dz=0.01)["volume"])
     t_mc, mc = best_of(lambda: ws.volume_monte_carlo(r, n=4_000_000))
