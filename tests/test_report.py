@@ -33,6 +33,10 @@ def quick(ctx):
     return [_row("quick", ctx)], ["quick.png", "quick.pdf"]
 
 
+def after(ctx):
+    return [_row("after", ctx)], []
+
+
 def failing(ctx):
     raise ValueError("section failed on purpose")
 
@@ -44,8 +48,8 @@ def _row(name, ctx):
 
 @pytest.fixture
 def sections(monkeypatch):
-    def use(*groups):
-        monkeypatch.setattr(report, "SECTIONS", [s for group in groups for s in group])
+    def use(*groups, order=None):
+        monkeypatch.setattr(report, "SECTIONS", order or [s for group in groups for s in group])
         monkeypatch.setattr(report, "GROUPS", [list(group) for group in groups])
 
     return use
@@ -53,16 +57,16 @@ def sections(monkeypatch):
 
 @pytest.mark.parametrize("jobs", [1, 7])  # 7: two processes, one per group
 def test_sections_in_processes_give_what_one_process_gives(sections, tmp_path, jobs):
-    sections([quick], [slow])
+    sections([quick, after], [slow], order=[quick, slow, after])  # a group need not be contiguous
     done = report.reproduce(str(tmp_path), jobs=jobs)
-    assert [r["claim"] for r in done["rows"]] == ["quick", "slow"]  # the report's order
+    assert [r["claim"] for r in done["rows"]] == ["quick", "slow", "after"]  # the report's order
     assert done["figures"] == ["quick.png", "quick.pdf", "slow.png"]
     where = [json.loads(r["tensejax"]) for r in done["rows"]]
-    assert [w["pid"] == os.getpid() for w in where] == [True, jobs == 1]
+    assert [w["pid"] == os.getpid() for w in where] == [True, jobs == 1, True]
     assert all(w["cache"] == jax.config.jax_compilation_cache_dir and w["out"] == str(tmp_path) for w in where)
-    assert done["meta"]["jobs"] == min(jobs, 2) and set(done["meta"]["seconds"]) == {"quick", "slow", "total"}
+    assert done["meta"]["jobs"] == min(jobs, 2) and set(done["meta"]["seconds"]) == {"quick", "slow", "after", "total"}
     written = json.loads((tmp_path / "report.json").read_text())
-    assert [r["claim"] for r in written["rows"]] == ["quick", "slow"]
+    assert [r["claim"] for r in written["rows"]] == ["quick", "slow", "after"]
     assert "| 2 | slow |" in (tmp_path / "report.md").read_text()
 
 
@@ -72,3 +76,8 @@ def test_an_error_in_a_section_process_reaches_the_caller(sections, tmp_path):
         report.reproduce(str(tmp_path), jobs=2)
     with pytest.raises(ValueError, match="jobs must be at least 1"):
         report.reproduce(str(tmp_path), jobs=0)
+
+
+def test_the_groups_hold_every_section_once():
+    grouped = [s for group in report.GROUPS for s in group]
+    assert sorted(grouped, key=report.SECTIONS.index) == report.SECTIONS
