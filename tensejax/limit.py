@@ -6,9 +6,12 @@ condition, and differentiable by the implicit function theorem.
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 
+from .batch import jit
 from .continuation import Options
 from .kkt import actuator_force, kkt_residual, lagrangian
 from .linalg import determinant, linear_solve, reduced_hessian, smallest_eigenvalue
@@ -45,24 +48,35 @@ def limit_load(
     under ``criterion``), wrapped in
     ``jax.lax.custom_root``: differentiable in rho, every Params leaf and d, forward and reverse, by the
     implicit function theorem. Where the limit is a jump the magnitude is not a smooth function of the
-    parameters, and this function refuses it (ValueError)."""
+    parameters, and this function refuses it (ValueError). The Newton iteration (:func:`_root`) compiles once
+    per ``reason`` and ``steps``; later calls reuse it."""
     if int(reason) not in [int(r) for r in SMOOTH_LIMITS]:
         raise ValueError(f"the limit {Status(int(reason)).name.lower()} is not a smooth root: not differentiable")
     reason = int(reason)
     rho, d = jnp.asarray(rho, dtype=float), jnp.asarray(d, dtype=float)
     params = Params(*(jnp.asarray(v, dtype=float) for v in params))
     stop = jax.lax.stop_gradient
-    loads = lambda f, p, d: Loads(jnp.zeros((3, 3)), f * p.K * d)  # noqa: E731
     opts = Options(criterion=criterion, max_correction=MAX_CORRECTION)
     # the engine's solve (under a transformation its continuation is called back to the compiled chunks)
     e = solve(stop(rho), stop(params), tripod=guess * stop(params).K * stop(d), options=opts)
-    z0 = jnp.concatenate([e.q, e.lam])
     index = jnp.argmin(e.lam if reason == Status.CABLE_SLACK else e.actuator_force)
+    return _root(reason, steps, stop(jnp.concatenate([e.q, e.lam, jnp.reshape(guess, (1,))])), index, rho, params, d)
+
+
+def _loads(f, params, d):
+    return Loads(jnp.zeros((3, 3)), f * params.K * d)
+
+
+@partial(jit, static_argnums=(0, 1))  # one program per reason and step count, reused by every later call
+def _root(reason: int, steps: int, w0, index, rho, params, d):
+    """The root (z, f) of the extended system of :func:`limit_load` by ``steps`` Newton iterations from
+    w0, in ``jax.lax.custom_root`` (derivatives in rho, params and d by the implicit function theorem);
+    returns f."""
 
     def residual(w, rho, params, d):
         z, f = w[:12], w[12]
-        F = kkt_residual(MODEL, False, z, (rho, params, loads(f, params, d)))
-        return jnp.append(F, _limit_condition(reason, z, rho, params, loads(f, params, d), index))
+        F = kkt_residual(MODEL, False, z, (rho, params, _loads(f, params, d)))
+        return jnp.append(F, _limit_condition(reason, z, rho, params, _loads(f, params, d), index))
 
     def newton(fun, w):
         step = lambda _, w: w - linear_solve(jax.jacfwd(fun)(w), fun(w))  # noqa: E731
@@ -71,5 +85,4 @@ def limit_load(
     def tangent_solve(g, y):
         return linear_solve(jax.jacfwd(g)(y), y)
 
-    w = jax.lax.custom_root(lambda w: residual(w, rho, params, d), jnp.append(z0, guess), newton, tangent_solve)
-    return w[12]
+    return jax.lax.custom_root(lambda w: residual(w, rho, params, d), w0, newton, tangent_solve)[12]

@@ -235,3 +235,23 @@ def test_limit_load_where_a_cable_slackens_or_an_actuator_goes_into_tension(skew
     k = int(np.argmin(independent))
     assert 0 < independent[k] < 1e-4 * scale  # O(1e-6 f) of a slope of order one: it vanishes at the limit
     np.testing.assert_allclose(engine, independent, rtol=1e-6, atol=1e-12)
+
+
+def test_limit_load_compiles_once_per_reason(skewed):
+    """A second limit_load for the same reason (another direction, another guess) runs the program the first
+    compiled: no XLA compilation (JAX's monitoring events) and no new trace of the Newton iteration."""
+    found = np.argwhere(skewed.reason == "cable_slack")
+    (i, j), (k, m) = found[0], found[-1]
+    guess = float(skewed.max_force[i, j])
+    first = float(limit_load(SKEWED, Params(), direction(V1[i], V2[j]), reason=Status.CABLE_SLACK, guess=guess))
+    compiled = []
+    listener = lambda name, seconds, **_: compiled.append(name)  # noqa: E731
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        d, bracket = direction(V1[k], V2[m]), float(skewed.max_force[k, m])
+        second = float(limit_load(SKEWED, Params(), d, reason=Status.CABLE_SLACK, guess=bracket))
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+    assert "/jax/core/compile/backend_compile_duration" not in compiled, compiled
+    assert "/jax/core/compile/jaxpr_trace_duration" not in compiled, compiled
+    assert guess <= first <= guess + 2 * RES and bracket <= second <= bracket + 2 * RES
