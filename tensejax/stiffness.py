@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import statics
-from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
+from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, jit, map_points
 from .continuation import Options
 from .equilibrium import detached_unless
 from .kkt import kkt_matrix
@@ -136,11 +136,18 @@ class Principal(NamedTuple):
     actuator_angle: jax.Array
 
 
+@jit
+def _eigh_blocks(blocks):
+    """Eigenvalues (ascending) and eigenvectors of each 3 x 3 block (n, 3, 3) by Jacobi rotations, not a
+    batched LAPACK syevd; one program per number of blocks (an eager vmap compiled the rotations' loop at
+    every call)."""
+    return jax.vmap(lambda b: jacobi_eigh(b, vectors=True))(blocks)
+
+
 def principal(comp: Compliance, K) -> Principal:
     """Principal stiffnesses and directions from the eigen-decomposition of each C_ii: the direction
     of least compliance is the stiffest (e_max), the most compliant the softest (e_min)."""
-    blocks = comp.blocks.reshape((-1, 3, 3))  # Jacobi rotations, not a batched LAPACK syevd
-    w, v = jax.vmap(lambda b: jacobi_eigh(b, vectors=True))(blocks)  # ascending compliance: descending stiffness
+    w, v = _eigh_blocks(comp.blocks.reshape((-1, 3, 3)))  # ascending compliance: descending stiffness
     w, v = w.reshape(comp.blocks.shape[:-1]), v.reshape(comp.blocks.shape)
     directions = jnp.swapaxes(v, -1, -2)
     nodes = comp.equilibrium.nodes

@@ -1,6 +1,10 @@
-"""Shared test helpers: central differences with every perturbed point in one batch."""
+"""Shared test helpers: central differences with every perturbed point in one batch; what a call traces and
+compiles."""
 
+import jax
 import numpy as np
+
+TRACE, COMPILE = "/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/backend_compile_duration"
 
 
 def plus_minus(x, h: float) -> np.ndarray:
@@ -15,3 +19,15 @@ def central_differences(f_batch, x, h: float) -> np.ndarray:
     O(h^2 |f'''|) from truncation plus O(eps |f| / h) from rounding."""
     y = np.asarray(f_batch(plus_minus(x, h)))
     return np.moveaxis((y[0::2] - y[1::2]) / (2 * h), 0, -1)
+
+
+def compiled_by(f, *args, **kwargs) -> tuple[object, list[str]]:
+    """``f(*args, **kwargs)`` and the names of the JAX monitoring events it caused among :data:`TRACE` and
+    :data:`COMPILE` (empty: every program it ran was already traced and compiled in this process)."""
+    events = []
+    listener = lambda name, seconds, **_: events.append(name) if name in (TRACE, COMPILE) else None  # noqa: E731
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        return f(*args, **kwargs), events
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)

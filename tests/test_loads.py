@@ -21,6 +21,8 @@ from tensejax.limit import limit_load
 from tensejax.loads import REASONS, allowable_forces, continuation_options, default_grid, direction
 from tensejax.mechanisms.pups3 import MODEL, Loads
 
+import helpers
+
 RHO = np.array([2.0, 2.0, 2.0])
 RES = 1e-4
 F_MAX = 10.0
@@ -244,14 +246,8 @@ def test_limit_load_compiles_once_per_reason(skewed):
     (i, j), (k, m) = found[0], found[-1]
     guess = float(skewed.max_force[i, j])
     first = float(limit_load(SKEWED, Params(), direction(V1[i], V2[j]), reason=Status.CABLE_SLACK, guess=guess))
-    compiled = []
-    listener = lambda name, seconds, **_: compiled.append(name)  # noqa: E731
-    jax.monitoring.register_event_duration_secs_listener(listener)
-    try:
-        d, bracket = direction(V1[k], V2[m]), float(skewed.max_force[k, m])
-        second = float(limit_load(SKEWED, Params(), d, reason=Status.CABLE_SLACK, guess=bracket))
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listener)
-    assert "/jax/core/compile/backend_compile_duration" not in compiled, compiled
-    assert "/jax/core/compile/jaxpr_trace_duration" not in compiled, compiled
+    d, bracket = direction(V1[k], V2[m]), float(skewed.max_force[k, m])
+    second, events = helpers.compiled_by(limit_load, SKEWED, Params(), d, reason=Status.CABLE_SLACK, guess=bracket)
+    assert events == [], events
+    second = float(second)
     assert guess <= first <= guess + 2 * RES and bracket <= second <= bracket + 2 * RES

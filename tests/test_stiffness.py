@@ -145,6 +145,17 @@ def test_principal_directions_at_the_papers_configuration(exact_and_fd):
     assert np.allclose(pr.actuator_angle[0], pr.actuator_angle[0, 0])
 
 
+def test_sphere_stiffness_compiles_once():
+    """Fig. 7's sphere of directions at another configuration runs the programs of the first: nothing
+    traced or compiled (the principal directions' Jacobi rotations are one program per block count); the
+    stiffness along each principal direction is the sphere's quadratic form there."""
+    st.sphere_stiffness([2.0, 2.0, 2.0], n=8)
+    sphere, events = helpers.compiled_by(st.sphere_stiffness, [2.1, 2.0, 1.9], n=8)
+    assert events == [], events
+    k = st.direction_stiffness(sphere.compliance.blocks[0], sphere.principal.directions, 1.0)
+    np.testing.assert_allclose(k, sphere.principal.stiffness, rtol=1e-12)
+
+
 def test_cli_stiffness_json_and_exit_codes(capsys):
     assert cli.run(["stiffness", "--rho", "2", "2", "2", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
