@@ -197,7 +197,9 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
     (stable for the exact criterion, cables taut, actuators compressed), and the increment doubles;
     otherwise, after ``increment_steps`` iterations, or as soon as Newton's residual grows from the third
     iteration on (a monotonicity test: beyond a fold the iterates wander for all ``increment_steps``), the
-    increment halves, down to ``min_increment``. Returns the last accepted equilibrium, its load factor,
+    increment halves, down to ``min_increment``; an increment of at least 4 ``min_increment`` whose predictor
+    is already inadmissible halves at once, before any Newton step (the decisions that end continuation are
+    always taken at corrected points). Returns the last accepted equilibrium, its load factor,
     and why it stopped when ``t < 1``.
     """
     n = model.n_q
@@ -215,7 +217,11 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         # monotonicity test: from the third iteration of an increment on, a residual that grows means this
         # increment will not converge (a predictor that does is in Newton's quadratic regime by then)
         diverging = (s.k >= 3) & (r > s.r)
-        fail = (conv & ~accept) | (~conv & ((s.k >= opts.increment_steps) | ~jnp.isfinite(r) | diverging))
+        # a predictor already inadmissible (J is at it) ends a coarse increment before Newton corrects it:
+        # the increment halves; near the limit (dt < 4 min_increment) every decision is a corrected one
+        coarse = s.started & (s.trips > 0) & (s.k == 0) & (s.dt >= 4.0 * opts.min_increment)
+        hopeless = diverging | (coarse & (check != Status.CONVERGED))
+        fail = (conv & ~accept) | (~conv & ((s.k >= opts.increment_steps) | ~jnp.isfinite(r) | hopeless))
         fail_reason = jnp.where(conv, reason, jnp.where(s.started, Status.FOLD, Status.MAX_STEPS))
 
         t_acc = jnp.where(accept, s.t_try, s.t_acc)
