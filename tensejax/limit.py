@@ -74,9 +74,9 @@ def _root(reason: int, steps: int, w0, index, rho, params, d):
     returns f."""
 
     def residual(w, rho, params, d):
-        z, f = w[:12], w[12]
-        F = kkt_residual(MODEL, False, z, (rho, params, _loads(f, params, d)))
-        return jnp.append(F, _limit_condition(reason, z, rho, params, _loads(f, params, d), index))
+        z, loads = w[:12], _loads(w[12], params, d)
+        F = kkt_residual(MODEL, False, z, (rho, params, loads))
+        return jnp.append(F, _limit_condition(reason, z, rho, params, loads, index))
 
     def newton(fun, w):
         step = lambda _, w: w - linear_solve(jax.jacfwd(fun)(w), fun(w))  # noqa: E731

@@ -27,6 +27,8 @@ import jax  # noqa: E402
 import tensejax  # noqa: E402, F401
 from tensejax.batch import CPU_COMPILER_OPTIONS  # noqa: E402
 
+import helpers  # noqa: E402  (tests/, beside this file)
+
 # tensejax compiles its own top-level programs with CPU_COMPILER_OPTIONS; a program that a test's
 # transformation nests (eager jax.jacfwd of tensejax.solve, as in notebook 01) compiles with XLA's
 # defaults, which take ~1.5x as long for the same code. The tests pass the options as process-wide flags
@@ -46,9 +48,9 @@ assert enable_persistent_cache() == CACHE
 # Seconds each test spends tracing, lowering and compiling (JAX's monitoring events; the notebook kernels
 # and command lines a test starts are not counted), summed into the report at the end of the session.
 _COMPILE_EVENTS = {
-    "/jax/core/compile/jaxpr_trace_duration": "trace",
+    helpers.TRACE: "trace",
     "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
-    "/jax/core/compile/backend_compile_duration": "compile",
+    helpers.COMPILE: "compile",
 }
 _spent = collections.defaultdict(collections.Counter)
 _current = ["(collection)"]
