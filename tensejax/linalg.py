@@ -198,19 +198,42 @@ def _bisect_smallest(S):
     return 0.5 * (lo + hi)
 
 
+#: relative gap of the inverse iteration's shift below the eigenvalue (:func:`eigenvector`)
+SHIFT = 1e-10
+
+
+def eigenvector(S, lam):
+    """A unit eigenvector of the symmetric S for its smallest eigenvalue ``lam``: two steps of inverse
+    iteration, (S - s I) v_{k+1} = v_k with the shift s = lam - SHIFT max|S_ij| just below it, from a start
+    vector with no zero entry (sin 1, ..., sin n). Each step shrinks the other eigenvectors' components by
+    SHIFT max|S_ij| / gap (the gap to the next eigenvalue), and the near-singular solve is the classical
+    accurate one: its error lies along v. Two LU solves (:func:`lu_solve`, rolled loops); where lam is
+    repeated, v is a unit vector of its eigenspace."""
+    n = S.shape[0]
+    scale = jnp.max(jnp.abs(S))
+    M = S - (lam - SHIFT * jnp.where(scale > 0, scale, 1.0)) * jnp.eye(n)
+    v = jnp.sin(jnp.arange(1.0, n + 1.0))[:, None]
+    for _ in range(2):
+        v = lu_solve(M, v)
+        v = v / jnp.linalg.norm(v)
+    return v[:, 0]
+
+
 @jax.custom_jvp
 def smallest_eigenvalue(S):
     """The smallest eigenvalue of the symmetric S (n x n, n > 0) by bisection on its tridiagonal form
     (:func:`_bisect_smallest`): one reflection per column and a rolled loop of scalar pivots, a far
     smaller program than the Jacobi sweeps of :func:`eigvalsh` (the stability test of every solve);
-    differentiated as :func:`eigvalsh` is, d lambda = v^T dS v (v from :func:`jacobi_eigh`)."""
+    differentiated by first-order perturbation theory, d lambda = v^T dS v, v by inverse iteration
+    (:func:`eigenvector`: two LU solves, some 15 times smaller to compile than Jacobi's vectors)."""
     return _bisect_smallest(S)
 
 
 @smallest_eigenvalue.defjvp
 def _smallest_eigenvalue_jvp(primals, tangents):
-    _, V = jacobi_eigh(primals[0], vectors=True)
-    return smallest_eigenvalue(primals[0]), V[:, 0] @ tangents[0] @ V[:, 0]
+    lam = smallest_eigenvalue(primals[0])
+    v = eigenvector(primals[0], lam)
+    return lam, v @ tangents[0] @ v
 
 
 def positive_definite(S):

@@ -7,6 +7,7 @@ import pytest
 
 from tensejax.linalg import (
     determinant,
+    eigenvector,
     eigvalsh,
     jacobi_eigh,
     lu_solve,
@@ -99,6 +100,30 @@ def test_smallest_eigenvalue_matches_lapack_and_has_the_perturbation_derivative(
     _, dlam = jax.jvp(smallest_eigenvalue, (jnp.asarray(S),), (jnp.asarray(D),))
     np.testing.assert_allclose(dlam, V[:, 0] @ D @ V[:, 0], rtol=1e-9)
     np.testing.assert_allclose(jax.grad(smallest_eigenvalue)(jnp.asarray(S)), np.outer(V[:, 0], V[:, 0]), atol=1e-10)
+
+
+def test_inverse_iteration_eigenvector_matches_lapack():
+    """The smallest eigenvalue's unit eigenvector by inverse iteration (the derivative rule's v) against
+    LAPACK's, up to sign, for random symmetric matrices of the solver's sizes, scaled by 1e-9 and 1e9, and
+    with a gap of 1e-4 |S| above the smallest eigenvalue; where it is repeated (a multiple of I, a double
+    eigenvalue), a unit vector of its eigenspace; for S = 0, a unit vector."""
+    for n in (1, 2, 6, 9):
+        G = RNG.normal(size=(40, n, n))
+        S = G + np.swapaxes(G, 1, 2)
+        S[1] *= 1e-9
+        S[2] *= 1e9
+        w, V = np.linalg.eigh(S)
+        if n > 1:  # the next eigenvalue 1e-4 |S| above the smallest
+            w[3, 1] = w[3, 0] + 1e-4 * np.abs(w[3]).max()
+            S[3] = V[3] @ np.diag(w[3]) @ V[3].T
+        v = np.asarray(jax.jit(jax.vmap(eigenvector))(jnp.asarray(S), jnp.asarray(w[:, 0])))
+        np.testing.assert_allclose(np.abs(np.sum(v * V[:, :, 0], axis=1)), 1.0, rtol=0, atol=1e-12)
+    Q = np.linalg.qr(RNG.normal(size=(6, 6)))[0]
+    for S in (Q @ np.diag([-1.0, -1.0, 1.0, 2.0, 2.0, 3.0]) @ Q.T, 2.5 * np.eye(6), np.zeros((6, 6))):
+        lam = np.linalg.eigvalsh(S)[0]
+        v = np.asarray(eigenvector(jnp.asarray(S), lam))
+        assert np.linalg.norm(v) == pytest.approx(1.0, abs=1e-14)
+        np.testing.assert_allclose(S @ v, lam * v, rtol=0, atol=1e-12)
 
 
 def test_jacobi_eigenvectors_diagonalise():
