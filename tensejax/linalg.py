@@ -53,7 +53,7 @@ def lu_solve(M, B):
 def determinant(M):
     """det M (n x n) from :func:`_eliminate`: the product of the pivots, its sign flipped at every row
     swap. Differentiable (through the elimination), and far smaller to differentiate than the product of
-    :func:`eigvalsh`."""
+    :func:`eigh`."""
     W, swaps = _eliminate(M, jnp.zeros((M.shape[0], 0)))
     return jnp.where(swaps % 2 == 0, 1.0, -1.0) * jnp.prod(jnp.diagonal(W))
 
@@ -147,17 +147,19 @@ def jacobi_eigh(S, vectors: bool = False, sweeps: int = 8):
 
 
 @jax.custom_jvp
-def eigvalsh(S):
-    """Eigenvalues (ascending) of the symmetric S (:func:`jacobi_eigh`), differentiated by first-order
-    perturbation theory, d lambda_i = v_i^T dS v_i (differentiating through the rotations instead
-    made reverse mode some 600 times slower)."""
-    return jacobi_eigh(S)
+def eigh(S):
+    """Eigenvalues (ascending) and orthonormal eigenvectors (columns) of the symmetric S, one
+    :func:`jacobi_eigh` with vectors; the values differentiated by first-order perturbation theory,
+    d lambda_i = v_i^T dS v_i (differentiating through the rotations instead made reverse mode some 600 times
+    slower), the vectors without a derivative. One set of rotations serves both the values and their
+    derivative."""
+    return jacobi_eigh(S, vectors=True)
 
 
-@eigvalsh.defjvp
-def _eigvalsh_jvp(primals, tangents):
-    w, V = jacobi_eigh(primals[0], vectors=True)
-    return w, jnp.einsum("ji,jk,ki->i", V, tangents[0], V)
+@eigh.defjvp
+def _eigh_jvp(primals, tangents):
+    w, V = eigh(primals[0])
+    return (w, V), (jnp.einsum("ji,jk,ki->i", V, tangents[0], V), jnp.zeros_like(V))
 
 
 def _tridiagonal(S):
@@ -223,7 +225,7 @@ def eigenvector(S, lam):
 def smallest_eigenvalue(S):
     """The smallest eigenvalue of the symmetric S (n x n, n > 0) by bisection on its tridiagonal form
     (:func:`_bisect_smallest`): one reflection per column and a rolled loop of scalar pivots, a far
-    smaller program than the Jacobi sweeps of :func:`eigvalsh` (the stability test of every solve);
+    smaller program than the Jacobi sweeps of :func:`eigh` (the stability test of every solve);
     differentiated by first-order perturbation theory, d lambda = v^T dS v, v by inverse iteration
     (:func:`eigenvector`: two LU solves, some 15 times smaller to compile than Jacobi's vectors)."""
     return _bisect_smallest(S)

@@ -28,7 +28,7 @@ import numpy as np
 
 from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
 from .kkt import lagrangian
-from .linalg import eigvalsh, jacobi_eigh, linear_solve, tangent_basis
+from .linalg import eigh, linear_solve, tangent_basis
 from .mechanisms import pups3
 from .mechanisms.pups3 import Loads, Params
 from .model import Model
@@ -53,14 +53,13 @@ def cholesky(S: jax.Array) -> jax.Array:
 
 def generalised_eigh(H: jax.Array, M: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Eigenvalues w (ascending) and M-orthonormal eigenvectors V (columns) of H V = M V diag(w), H
-    symmetric, M symmetric positive definite: S = L^-1 H L^-T with M = L L^T, then Jacobi (values
-    differentiated by perturbation theory, :func:`~tensejax.linalg.eigvalsh`; the vectors are
-    returned without derivatives)."""
+    symmetric, M symmetric positive definite: S = L^-1 H L^-T with M = L L^T, then Jacobi
+    (:func:`~tensejax.linalg.eigh`: values differentiated by perturbation theory, vectors without
+    derivatives)."""
     L = cholesky(M)
     S = linear_solve(L, linear_solve(L, H).T)
     S = 0.5 * (S + S.T)
-    w = eigvalsh(S)
-    _, W = jacobi_eigh(jax.lax.stop_gradient(S), vectors=True)
+    w, W = eigh(S)
     return w, jax.lax.stop_gradient(linear_solve(L.T, W))
 
 

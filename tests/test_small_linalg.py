@@ -8,7 +8,7 @@ import pytest
 from tensejax.linalg import (
     determinant,
     eigenvector,
-    eigvalsh,
+    eigh,
     jacobi_eigh,
     lu_solve,
     positive_definite,
@@ -63,7 +63,7 @@ def test_jacobi_eigenvalues_match_lapack_including_repeated_ones():
     repeated = Q @ np.diag([-1.0, 1.0, 1.0, 2.0, 2.0, 3.0]) @ Q.T  # the symmetric pose has equal pairs
     G = RNG.normal(size=(100, 6, 6))
     S = np.concatenate([np.stack([repeated, np.diag([3.0, -2.0, 1.0, 0.0, 5.0, 4.0])]), G + np.swapaxes(G, 1, 2)])
-    w = jax.jit(jax.vmap(eigvalsh))(jnp.asarray(S))  # batched, as the solver calls it
+    w = jax.jit(jax.vmap(lambda S: eigh(S)[0]))(jnp.asarray(S))  # batched, as the solver calls it
     np.testing.assert_allclose(w, np.linalg.eigvalsh(S), rtol=0, atol=1e-12)
 
 
@@ -73,16 +73,16 @@ def test_jacobi_smallest_eigenvalue_has_the_perturbation_derivative():
     S, D = G + G.T, RNG.normal(size=(6, 6))
     D = D + D.T
     w, V = np.linalg.eigh(S)
-    _, dlam = jax.jvp(lambda S: eigvalsh(S)[0], (jnp.asarray(S),), (jnp.asarray(D),))
+    _, dlam = jax.jvp(lambda S: eigh(S)[0][0], (jnp.asarray(S),), (jnp.asarray(D),))
     np.testing.assert_allclose(dlam, V[:, 0] @ D @ V[:, 0], rtol=1e-9)
-    grad = jax.grad(lambda S: eigvalsh(S)[0])(jnp.asarray(S))  # reverse mode: the transposed rule
+    grad = jax.grad(lambda S: eigh(S)[0][0])(jnp.asarray(S))  # reverse mode: the transposed rule
     np.testing.assert_allclose(grad, np.outer(V[:, 0], V[:, 0]), atol=1e-10)
 
 
 def test_smallest_eigenvalue_matches_lapack_and_has_the_perturbation_derivative():
     """Bisection on the tridiagonal form against LAPACK's syevd, to rounding level relative to |S|: random
     symmetric matrices of the solver's sizes, a zero, a diagonal, a multiple of I (a repeated smallest
-    eigenvalue), and scales 1e-9 and 1e9; the derivative as for :func:`eigvalsh`, forward and reverse."""
+    eigenvalue), and scales 1e-9 and 1e9; the derivative as for :func:`eigh`, forward and reverse."""
     for n in (1, 2, 6, 12):
         G = RNG.normal(size=(60, n, n))
         S = G + np.swapaxes(G, 1, 2)
