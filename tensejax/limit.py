@@ -67,16 +67,19 @@ def _loads(f, params, d):
     return Loads(jnp.zeros((3, 3)), f * params.K * d)
 
 
+@partial(jax.jit, static_argnums=0)  # traced once, its derivatives reused at each of _root's call sites
+def _residual(reason: int, w, index, rho, params, d):
+    """The extended system of :func:`limit_load` at w = (z, f): [F(z; f K d) (Eq. 14); the limit's condition]."""
+    z, loads = w[:12], _loads(w[12], params, d)
+    F = kkt_residual(MODEL, False, z, (rho, params, loads))
+    return jnp.append(F, _limit_condition(reason, z, rho, params, loads, index))
+
+
 @partial(jit, static_argnums=(0, 1))  # one program per reason and step count, reused by every later call
 def _root(reason: int, steps: int, w0, index, rho, params, d):
     """The root (z, f) of the extended system of :func:`limit_load` by ``steps`` Newton iterations from
     w0, in ``jax.lax.custom_root`` (derivatives in rho, params and d by the implicit function theorem);
     returns f."""
-
-    def residual(w, rho, params, d):
-        z, loads = w[:12], _loads(w[12], params, d)
-        F = kkt_residual(MODEL, False, z, (rho, params, loads))
-        return jnp.append(F, _limit_condition(reason, z, rho, params, loads, index))
 
     def newton(fun, w):
         step = lambda _, w: w - linear_solve(jax.jacfwd(fun)(w), fun(w))  # noqa: E731
@@ -85,4 +88,4 @@ def _root(reason: int, steps: int, w0, index, rho, params, d):
     def tangent_solve(g, y):
         return linear_solve(jax.jacfwd(g)(y), y)
 
-    return jax.lax.custom_root(lambda w: residual(w, rho, params, d), w0, newton, tangent_solve)[12]
+    return jax.lax.custom_root(lambda w: _residual(reason, w, index, rho, params, d), w0, newton, tangent_solve)[12]
