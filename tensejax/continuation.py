@@ -139,6 +139,7 @@ class _Trip(NamedTuple):
     status: jax.Array
     done: jax.Array
     started: jax.Array  # whether the reference point (t = 0) has been accepted
+    retry: jax.Array  # whether the current increment follows a failed one
 
 
 class Reached(NamedTuple):
@@ -194,7 +195,9 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
     state machine, one Newton iteration or one decision per trip (so a batch costs the largest total
     iteration count, not products of nested maxima): Newton corrects the iterate at t_try; once
     converged, the point is accepted if it is near its tangent predictor (no jump) and admissible
-    (stable for the exact criterion, cables taut, actuators compressed), and the increment doubles;
+    (stable for the exact criterion, cables taut, actuators compressed), and the increment doubles (unless
+    it follows a halving: then the next one is the same, so that the load factor that failed is tried
+    again from nearer instead of passed, and a limit is bracketed in two trials per halving, not three);
     otherwise, after ``increment_steps`` iterations, or as soon as Newton's residual grows from the third
     iteration on (a monotonicity test: beyond a fold the iterates wander for all ``increment_steps``), the
     increment halves, down to ``min_increment``; an increment of at least 4 ``min_increment`` whose predictor
@@ -230,7 +233,8 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         z_acc = jnp.where(accept, s.z + polish, s.z_acc)
         zdot_acc = jnp.where(accept, zdot, s.zdot_acc)
         finished = accept & (s.t_try >= 1.0)
-        dt = jnp.where(accept, jnp.where(s.started, 2.0 * s.dt, s.dt), jnp.where(fail, 0.5 * s.dt, s.dt))
+        grown = jnp.where(s.started & ~s.retry, 2.0 * s.dt, s.dt)
+        dt = jnp.where(accept, grown, jnp.where(fail, 0.5 * s.dt, s.dt))
         dt = jnp.minimum(dt, 1.0 - t_acc)
         gave_up = fail & (~s.started | (0.5 * s.dt < opts.min_increment))
         new_increment = accept | fail
@@ -252,6 +256,7 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
             status=jnp.where(gave_up, fail_reason, jnp.where(finished, Status.CONVERGED, s.status)),
             done=gave_up | finished,
             started=s.started | accept,
+            retry=jnp.where(new_increment, fail, s.retry),
         )
 
     # where the reference is admissible, the machine starts at the corrected first increment (t = 1);
@@ -273,6 +278,7 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         status=jnp.asarray(Status.MAX_STEPS, jnp.int32),
         done=False,
         started=ok,
+        retry=False,
     )
     s = jax.lax.while_loop(lambda s: ~s.done & (s.trips < opts.max_trips), body, init)
     status = jnp.where(s.done, s.status, Status.MAX_TRIPS)  # stopped by the trip cap, not by a decision
