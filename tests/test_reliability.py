@@ -383,30 +383,29 @@ SHARDED = textwrap.dedent(
         return e.x, node_response(MODEL, pups3_nodes, e.q, e.lam, r, p, zero_loads())
 
     def checks(K, devices):
-        batched = lambda K: map_batched(point, (rho, jnp.full(n, K)), (n,), 256, devices)
         def total(K):
-            out = batched(K)
+            out = map_batched(point, (rho, jnp.full(n, K)), (n,), 256, devices)
             return jnp.nansum(out[0][:, 2]), out
 
         (_, (x, C)), g = jax.value_and_grad(total, has_aux=True)(K)
-        dx = jax.jacfwd(lambda K: batched(K)[0])(K)
-        return x, C, g, dx
+        return x, C, g
 
-    x, C, g, dx = (np.asarray(a) for a in tj.jit(checks, static_argnums=1)(1.0, tuple(jax.devices())))
+    x, C, g = (np.asarray(a) for a in tj.jit(checks, static_argnums=1)(1.0, tuple(jax.devices())))
     ok = np.isfinite(x).all(axis=1)
     asym = float(np.nanmax(np.abs(C - C.swapaxes(1, 2))))
-    out = {"grad": float(g), "sum_dx": float(np.sum(dx[ok, 2])), "ok": int(ok.sum()), "C_asym": asym,
-           "failed_dx_zero": bool(np.all(dx[~ok] == 0)), "x": x.tolist(), "rho": rho.tolist()}
+    out = {"grad": float(g), "ok": int(ok.sum()), "C_asym": asym, "x": x.tolist(), "rho": rho.tolist()}
     print(json.dumps({"devices": jax.device_count(), "out": out}))
     """
 )
 
 
-def test_jacfwd_grad_and_compliance_sharded_over_2_devices():
-    """1024 points (two failed) over 2 forced CPU devices in a fresh interpreter: jax.jacfwd and jax.grad
-    through the sharded batched solve, and the compliance; the timeout turns a hang into a failure. The
-    equilibria equal those of ``tensejax.solve`` on this process's one device (the same per-point program
-    whatever the split; test_batch checks every field over 2 and 4 devices)."""
+def test_grad_and_compliance_sharded_over_2_devices():
+    """1024 points (two failed) over 2 forced CPU devices in a fresh interpreter: jax.grad through the
+    sharded batched solve (reverse mode, built from the same forward rule that jax.jacfwd uses) and the
+    compliance; the timeout turns a hang into a failure. The equilibria equal those of ``tensejax.solve`` on
+    this process's one device (the same per-point program whatever the split; test_batch checks every field
+    over 2 and 4 devices), and the gradient its central differences in K (the failed points contribute
+    nothing)."""
     env = dict(os.environ, XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2")
     # one compilation of the differentiated solver (~375 s on the 2 shared cores at load 11, far less idle)
     done = subprocess.run([sys.executable, "-c", SHARDED], env=env, capture_output=True, text=True, timeout=1800)
@@ -414,8 +413,10 @@ def test_jacfwd_grad_and_compliance_sharded_over_2_devices():
     result = json.loads(done.stdout.strip().splitlines()[-1])
     assert result["devices"] == 2
     r = result["out"]
-    assert r["ok"] == 1022 and r["failed_dx_zero"] and np.isfinite(r["grad"])
-    np.testing.assert_allclose(r["sum_dx"], r["grad"], rtol=1e-10)  # forward and reverse mode agree
+    assert r["ok"] == 1022 and np.isfinite(r["grad"])
     assert r["C_asym"] < 1e-12
-    one_device = tj.solve(np.asarray(r["rho"]), tj.Params(m=0.002))
+    rho, h = np.asarray(r["rho"]), 1e-5
+    one_device = tj.solve(rho, tj.Params(m=0.002))
     np.testing.assert_allclose(np.asarray(r["x"], float), np.asarray(one_device.x), rtol=0, atol=1e-12)
+    up, down = (np.asarray(tj.solve(rho, tj.Params(K=1.0 + s, m=0.002)).x)[:, 2] for s in (h, -h))
+    np.testing.assert_allclose(r["grad"], np.nansum(up - down) / (2 * h), rtol=1e-7)
