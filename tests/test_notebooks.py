@@ -1,5 +1,5 @@
-"""The research notebooks: they execute top to bottom without error (nbclient, a fresh kernel each, compiling
-cold: conftest.py turns the persistent compilation cache off for every process of the session), every figure they
+"""The research notebooks: they execute top to bottom without error (nbclient, a fresh kernel each, sharing
+the session's compilation cache with the tests: conftest.py), every figure they
 make is shown as an inline PNG, in the committed outputs and when executed here, and they use tensejax's public API
 only.
 
