@@ -157,7 +157,8 @@ def bracket(rho, d, params: Params, criterion: str, f_max: float, resolution: fl
     The rows are solved in the order of the directions' elevation (the z component of ``d``) and the results
     put back in place: a chunk runs as long as its slowest lane, and the continuation's cost follows the
     elevation (at rho = (2, 2, 2) folds below, ~60 Newton iterations, slack cables above, ~30), so chunks of
-    like rows finish together (the Fig. 5 set: 24 % fewer iterations summed over the chunks' slowest lanes).
+    like rows finish together (the Fig. 5 set: 24 % fewer iterations summed over the chunks' slowest lanes
+    than in the grid's order).
     Each row is computed alone, so the order changes no result."""
     order = np.argsort(np.asarray(d)[:, 2], kind="stable")
     rho, d = np.asarray(rho)[order], np.asarray(d)[order]
