@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import jax
@@ -19,6 +21,12 @@ from .cache import exported
 # larger chunks no longer wedge the XLA CPU runtime, but they are slower per point on CPU (working set
 # beyond the caches; benchmarks/README.md), and a chunk runs as long as its slowest lane (a fold).
 DEFAULT_CHUNK = 256
+
+# Chunks of one batch run at once (Python threads, each calling the compiled program and waiting for its
+# result, the GIL released meanwhile): one XLA:CPU execution keeps ~1.5 of 2 cores busy (a while loop's
+# steps are sequential), two at once ~1.8, 1.4-1.7x the points per second (benchmarks/README.md). The
+# usable cores; edit before a batch to change it.
+RUNNERS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 # XLA:CPU options of every tensejax program: the LLVM-IR fusion emitters instead of the MLIR ones and
 # no expensive LLVM passes compile the solver in 55-60 % of the default time at the same throughput
@@ -146,8 +154,9 @@ def _program(point: Point, flat, chunk: int, devices: tuple):
 
 
 def _compiled(point: Point, points, chunk: int, devices: tuple) -> Callable:
-    """:func:`_program` of ``point`` for chunks like ``points``: on one device, the program exported to the
-    cache (:func:`tensejax.cache.exported`: traced once for every process), else jitted here."""
+    """:func:`_program` of ``point`` compiled for chunks like ``points``: on one device, the program
+    exported to the cache (:func:`tensejax.cache.exported`: traced once for every process), else jitted
+    (jax's caches hold its trace and compiled form for the next call)."""
     if devices == tuple(jax.local_devices()[:1]):  # one device of this process
         run = exported(
             lambda p: map_batched(point, p, (chunk,), chunk, devices),
@@ -157,7 +166,7 @@ def _compiled(point: Point, points, chunk: int, devices: tuple) -> Callable:
         )
         if run is not None:
             return run
-    return functools.partial(_program, point, chunk=chunk, devices=devices)
+    return _program.lower(point, points, chunk, devices).compile()
 
 
 def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHUNK, devices=None):
@@ -177,14 +186,18 @@ def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DE
     size = chunk * len(devices)
     pick = np.minimum(np.arange(-(-n // size) * size), n - 1)
     host = [flat(np.asarray(a), np)[pick] for a in leaves]
-    out, out_tree, run = None, None, None
-    for i in range(0, len(pick), size):  # chunk by chunk into host arrays: one chunk's outputs at a time
-        points = tree.unflatten([a[i : i + size] for a in host])
-        run = run or _compiled(point, points, chunk, devices)
-        part, out_tree = jax.tree.flatten(run(points))
-        if out is None:
-            out = [np.empty((len(pick),) + a.shape[1:], a.dtype) for a in part]
-        for o, a in zip(out, part, strict=True):
-            o[i : i + size] = a
+    points = lambda i: tree.unflatten([a[i : i + size] for a in host])  # noqa: E731
+    run = _compiled(point, points(0), chunk, devices)
+    ran = lambda i: jax.tree.map(np.asarray, jax.block_until_ready(run(points(i))))  # noqa: E731
+    out, out_tree = None, None
+    starts = range(0, len(pick), size)
+    # chunk by chunk into host arrays, RUNNERS chunks at a time, each waited for in its own thread
+    with ThreadPoolExecutor(min(RUNNERS, len(starts))) as pool:
+        for i, part in zip(starts, pool.map(ran, starts), strict=True):
+            part, out_tree = jax.tree.flatten(part)
+            if out is None:
+                out = [np.empty((len(pick),) + a.shape[1:], a.dtype) for a in part]
+            for o, a in zip(out, part, strict=True):
+                o[i : i + size] = a
     # device_put, not jnp.asarray: no program to compile for each new batch shape
     return out_tree.unflatten([jax.device_put(o[:n].reshape(batch_shape + o.shape[1:])) for o in out])

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import batch
 from .batch import DEFAULT_CHUNK
 from .continuation import Options
 from .mechanisms.pups3 import Params, warm_start
@@ -127,15 +128,16 @@ def admitted(status, criterion: str) -> np.ndarray:
 
 def _solve_all(rho, params, tripod, opts, chunk, progress):
     """(status, load_factor) of the batched continuation for rows ``rho`` (N, 3), ``tripod`` (N, 3), in
-    calls of ``chunk`` rows, so that ``progress(k)`` can be called as they finish."""
-    n = tripod.shape[0]
+    calls of 4 ``batch.RUNNERS`` chunks of ``chunk`` rows (run ``batch.RUNNERS`` at a time), so that
+    ``progress(k)`` can be called as they finish."""
+    n, step = tripod.shape[0], 4 * chunk * batch.RUNNERS
     status, t = [], []
-    for k in range(0, n, chunk):
-        e = solve(rho[k : k + chunk], params, tripod=tripod[k : k + chunk], options=opts, chunk=chunk)
+    for k in range(0, n, step):
+        e = solve(rho[k : k + step], params, tripod=tripod[k : k + step], options=opts, chunk=chunk)
         status.append(admitted(e.status, opts.criterion))
         t.append(np.asarray(e.load_factor))
         if progress is not None:
-            progress(min(chunk, n - k))
+            progress(min(step, n - k))
     return np.concatenate(status), np.concatenate(t)
 
 
