@@ -172,7 +172,8 @@ def _compiled(point: Point, points, chunk: int, devices: tuple) -> Callable:
 def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHUNK, devices=None):
     """:func:`map_batched` of ``point`` as one compiled program of ``chunk`` points per device, whatever
     the batch shape: the points are flattened and padded on the host (copies of the last point,
-    computed and dropped) and run a chunk at a time, so a new batch shape costs no compilation.
+    computed and dropped) and run :data:`RUNNERS` chunks at a time, so a new batch shape costs no
+    compilation.
 
     Under a transformation (inputs traced by jit, grad or vmap) or for an empty batch, the points go
     through the same jitted :func:`map_batched` as one program of the batch's own shape instead."""

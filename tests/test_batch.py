@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import tensejax
-from tensejax import closed, continuation
+from tensejax import batch, closed, continuation
 from tensejax.batch import map_batched
 
 # A loaded batch with every kind of outcome: converged, folded (m g = 0.02 K), outside the workspace.
@@ -52,11 +52,19 @@ def test_map_batched_matches_a_loop_over_points_for_any_shape_and_chunk():
         np.testing.assert_allclose(out, loop, rtol=0, atol=1e-13)  # same formula, round-off only
 
 
-def test_chunked_solve_equals_one_chunk(reference):
+@pytest.mark.parametrize("runners", [1, 2, 3])
+def test_chunked_solve_equals_one_chunk(reference, runners, monkeypatch):
+    """Three chunks of 48 points (the last padded), run one after another or ``runners`` at a time
+    (threads): the results of one chunk, each point in its place."""
     present = {tensejax.Status(int(c)) for c in reference["status"]}
     assert {tensejax.Status.CONVERGED, tensejax.Status.OUTSIDE_WORKSPACE, tensejax.Status.FOLD} <= present
-    e = tensejax.solve(RHO, PARAMS, chunk=CHUNK)  # three chunks of 48 points, the last padded
+    monkeypatch.setattr(batch, "RUNNERS", runners)
+    e = tensejax.solve(RHO, PARAMS, chunk=CHUNK)
     assert_same({k: getattr(e, k) for k in FIELDS}, reference)
+    monkeypatch.setattr(batch, "RUNNERS", 1)
+    one_by_one = tensejax.solve(RHO, PARAMS, chunk=CHUNK)
+    for k in FIELDS:  # the same program on the same chunks: bit for bit
+        np.testing.assert_array_equal(np.asarray(getattr(e, k)), np.asarray(getattr(one_by_one, k)), err_msg=k)
 
 
 def test_points_that_reach_the_first_pass_cap_run_again_with_the_same_result(reference, monkeypatch):
