@@ -4,9 +4,10 @@ scipy.optimize.root per point, on the same inputs, the same KKT residual (Eq. 14
 
 Inputs: actuator lengths of n random poses in the Cartesian region of Fig. 6 (z = 2, |x|, |y| < 0.5),
 by the closed-form inverse (Eqs. 26-28). optimistix has no continuation: it runs Newton on the fully
-loaded problem from the warm start, as one jitted program over the batch (its chunks one after another,
-as a user would write it) and, as tensejax runs its chunks (``tensejax.batch.RUNNERS`` at a time), in that
-many threads on equal parts of the batch. SciPy runs on a subset; its per-point time is extrapolated.
+loaded problem from the warm start, as one jitted program over the batch (its chunks one after another;
+its LU is LAPACK's, whose custom calls hang concurrent runs of the XLA:CPU runtime, so it cannot run
+chunks at once as tensejax does, ``tensejax.batch.RUNNERS``). SciPy runs on a subset; its per-point time
+is extrapolated.
 
     python benchmarks/equilibrium.py [--n 16384] [--scipy-n 200] [--repeat 3] [--out FILE]
 """
@@ -15,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from concurrent.futures import ThreadPoolExecutor
 from functools import partial
 
 import jax
@@ -24,7 +24,7 @@ import numpy as np
 from report import emit, machine  # benchmarks/report.py, beside this script
 
 import tensejax as tj
-from tensejax import batch, closed
+from tensejax import closed
 from tensejax.batch import DEFAULT_CHUNK, map_batched
 from tensejax.kkt import kkt_residual, multipliers
 from tensejax.mechanisms.pups3 import MODEL, Params, zero_loads
@@ -63,15 +63,6 @@ def optimistix_solve(rho, params, chunk=DEFAULT_CHUNK):
         return sol.value, sol.result == optx.RESULTS.successful
 
     return map_batched(one, (rho,), rho.shape[:-1], chunk)
-
-
-def optimistix_threads(rho, params, runners: int):
-    """:func:`optimistix_solve` on ``runners`` equal parts of the batch, each in its own thread, as
-    tensejax runs its chunks (``tensejax.batch.RUNNERS``): the peer with the same use of the cores."""
-    parts = np.array_split(np.asarray(rho), runners)
-    with ThreadPoolExecutor(runners) as pool:
-        out = list(pool.map(lambda r: jax.block_until_ready(optimistix_solve(jnp.asarray(r), params)), parts))
-    return tuple(jnp.concatenate([o[k] for o in out]) for k in range(2))
 
 
 def max_residual(z, rho, params):
@@ -129,15 +120,6 @@ def main() -> None:
         "same_equilibrium_as_tensejax": int(np.sum(same)),
     }
 
-    runners = batch.RUNNERS
-    (zt, _), t_oxt = timed(lambda: optimistix_threads(rho, params, runners), args.repeat)
-    res["optimistix_threads"] = {
-        "runners": runners,
-        "seconds": t_oxt,
-        "equilibria_per_s": args.n / t_oxt,
-        "same_as_one_thread": bool(np.array_equal(np.asarray(zt), np.asarray(zo))),
-    }
-
     fun = jax.jit(residual)
     jac = jax.jit(jax.jacfwd(residual))
     z0 = jax.jit(jax.vmap(warm_start, (0, None)))(rho[: args.scipy_n], params)
@@ -165,7 +147,6 @@ def main() -> None:
     }
     res["ratios"] = {
         "tensejax_over_optimistix": t_ox / t_tj,
-        "tensejax_over_optimistix_threads": t_oxt / t_tj,
         "tensejax_over_scipy": t_sp * args.n / t_tj,
     }
     res["machine"] = machine()

@@ -24,8 +24,9 @@ DEFAULT_CHUNK = 256
 
 # Chunks of one batch run at once (Python threads, each calling the compiled program and waiting for its
 # result, the GIL released meanwhile): one XLA:CPU execution keeps ~1.5 of 2 cores busy (a while loop's
-# steps are sequential), two at once ~1.8, 1.4-1.7x the points per second (benchmarks/README.md). The
-# usable cores; edit before a batch to change it.
+# steps are sequential), two at once ~1.9, 1.4-1.8x the points per second (benchmarks/README.md). The
+# usable cores; edit before a batch to change it. A program with a LAPACK custom call runs its chunks one
+# at a time: concurrent runs of those hang the XLA:CPU runtime (docs/engine.md).
 RUNNERS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 # XLA:CPU options of every tensejax program: the LLVM-IR fusion emitters instead of the MLIR ones and
@@ -153,20 +154,26 @@ def _program(point: Point, flat, chunk: int, devices: tuple):
     return map_batched(point, flat, (n,), chunk, devices)
 
 
-def _compiled(point: Point, points, chunk: int, devices: tuple) -> Callable:
-    """:func:`_program` of ``point`` compiled for chunks like ``points``: on one device, the program
-    exported to the cache (:func:`tensejax.cache.exported`: traced once for every process), else jitted
-    (jax's caches hold its trace and compiled form for the next call)."""
-    if devices == tuple(jax.local_devices()[:1]):  # one device of this process
-        run = exported(
-            lambda p: map_batched(point, p, (chunk,), chunk, devices),
-            (points,),
-            ("map_points", point, chunk),
-            CPU_COMPILER_OPTIONS,
-        )
-        if run is not None:
-            return run
-    return _program.lower(point, points, chunk, devices).compile()
+def _compiled(point: Point, points, chunk: int, devices: tuple) -> tuple[Callable, int]:
+    """:func:`_program` of ``point`` compiled for chunks like ``points`` (on one device, the program exported
+    to the cache, :func:`tensejax.cache.exported`: traced once for every process; else jitted, jax's caches
+    holding its trace and compiled form for the next call) and how many chunks it may run at once:
+    :data:`RUNNERS`, or 1 for a program with a LAPACK custom call (they hang concurrent runs)."""
+    one = devices == tuple(jax.local_devices()[:1])  # one device of this process
+    args = ("map_points", point, chunk), CPU_COMPILER_OPTIONS
+    run = exported(lambda p: map_batched(point, p, (chunk,), chunk, devices), (points,), *args) if one else None
+    if run is None:
+        lowered = _program.lower(point, points, chunk, devices)
+        run, text = lowered.compile(), lowered.as_text
+    else:
+        text = run.text
+    key = (point, chunk, devices, jax.tree.structure(points), tuple(np.shape(a) for a in jax.tree.leaves(points)))
+    if key not in _RUNNERS:
+        _RUNNERS[key] = 1 if "custom_call @lapack" in text() else RUNNERS
+    return run, min(_RUNNERS[key], RUNNERS)
+
+
+_RUNNERS: dict = {}  # chunks at once for each program of _compiled
 
 
 def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHUNK, devices=None):
@@ -188,12 +195,12 @@ def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DE
     pick = np.minimum(np.arange(-(-n // size) * size), n - 1)
     host = [flat(np.asarray(a), np)[pick] for a in leaves]
     points = lambda i: tree.unflatten([a[i : i + size] for a in host])  # noqa: E731
-    run = _compiled(point, points(0), chunk, devices)
+    run, runners = _compiled(point, points(0), chunk, devices)
     ran = lambda i: jax.tree.map(np.asarray, jax.block_until_ready(run(points(i))))  # noqa: E731
     out, out_tree = None, None
     starts = range(0, len(pick), size)
-    # chunk by chunk into host arrays, RUNNERS chunks at a time, each waited for in its own thread
-    with ThreadPoolExecutor(min(RUNNERS, len(starts))) as pool:
+    # chunk by chunk into host arrays, ``runners`` chunks at a time, each waited for in its own thread
+    with ThreadPoolExecutor(min(runners, len(starts))) as pool:
         for i, part in zip(starts, pool.map(ran, starts), strict=True):
             part, out_tree = jax.tree.flatten(part)
             if out is None:

@@ -153,7 +153,9 @@ def exported(fun: Callable, args: tuple, static, compiler_options=None) -> Calla
             program, out_tree = _load(path) or _export(fun, tree, shapes, path)
             call = jax.jit(program.call, compiler_options=compiler_options)
             call.lower(*shapes).compile()  # into call's own cache (XLA's cache read or written in the lock)
-        _programs[key] = lambda *a: out_tree.unflatten(call(*jax.tree.leaves(a)))
+        run = lambda *a: out_tree.unflatten(call(*jax.tree.leaves(a)))  # noqa: E731
+        run.text = program.mlir_module  # the program's StableHLO (a method: text on demand)
+        _programs[key] = run
     return _programs[key]
 
 

@@ -52,6 +52,26 @@ def test_map_batched_matches_a_loop_over_points_for_any_shape_and_chunk():
         np.testing.assert_allclose(out, loop, rtol=0, atol=1e-13)  # same formula, round-off only
 
 
+def _lapack_solve(a, b):
+    return jax.numpy.linalg.solve(a, b)  # LAPACK's getrf on the CPU
+
+
+def test_a_program_with_a_lapack_call_runs_its_chunks_one_at_a_time(monkeypatch):
+    """Concurrent runs of programs with LAPACK custom calls hang the XLA:CPU runtime (docs/engine.md): such a
+    program gets one runner, the engine's LAPACK-free ones batch.RUNNERS, and both give their results."""
+    monkeypatch.setattr(batch, "RUNNERS", 3)
+    one = tuple(jax.devices()[:1])
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(3, 8, 2, 2)) + 3 * np.eye(2), rng.normal(size=(3, 8, 2))
+    point = batch.Point(_lapack_solve)
+    assert "custom_call @lapack" in jax.jit(jax.vmap(_lapack_solve)).lower(a[0], b[0]).as_text()
+    assert batch._compiled(point, (a[0], b[0]), 8, one)[1] == 1
+    x = batch.map_points(point, (a, b), (3, 8), chunk=8)  # three chunks
+    np.testing.assert_allclose(np.asarray(x), np.linalg.solve(a, b[..., None])[..., 0], rtol=1e-12)
+    L = np.sqrt(2) / 2
+    assert batch._compiled(batch.Point(closed.direct, ()), (RHO[:8], np.full(8, L)), 8, one)[1] == 3
+
+
 @pytest.mark.parametrize("runners", [1, 2, 3])
 def test_chunked_solve_equals_one_chunk(reference, runners, monkeypatch):
     """Three chunks of 48 points (the last padded), run one after another or ``runners`` at a time
