@@ -25,9 +25,22 @@ DEFAULT_CHUNK = 256
 # Chunks of one batch run at once (Python threads, each calling the compiled program and waiting for its
 # result, the GIL released meanwhile): one XLA:CPU execution keeps ~1.5 of 2 cores busy (a while loop's
 # steps are sequential), two at once ~1.9, 1.4-1.8x the points per second (benchmarks/README.md). The
-# usable cores; edit before a batch to change it. A program with a LAPACK custom call runs its chunks one
-# at a time: concurrent runs of those hang the XLA:CPU runtime (docs/engine.md).
-RUNNERS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+# usable cores, or the environment's TENSEJAX_RUNNERS (e.g. 1 for each of several processes sharing the
+# cores); edit before a batch to change it. A program with a LAPACK custom call runs its chunks one at a
+# time: concurrent runs of those hang the XLA:CPU runtime (docs/engine.md).
+CORES = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _runners() -> int:
+    value = os.environ.get("TENSEJAX_RUNNERS", "").strip()
+    if not value:
+        return CORES
+    if not value.isdigit() or int(value) < 1:
+        raise ValueError(f"TENSEJAX_RUNNERS must be a positive whole number, got {value!r}")
+    return int(value)
+
+
+RUNNERS = _runners()
 
 # XLA:CPU options of every tensejax program: the LLVM-IR fusion emitters instead of the MLIR ones and
 # no expensive LLVM passes compile the solver in 55-60 % of the default time at the same throughput

@@ -21,6 +21,15 @@ def central_differences(f_batch, x, h: float) -> np.ndarray:
     return np.moveaxis((y[0::2] - y[1::2]) / (2 * h), 0, -1)
 
 
+def central_differences_4(f_batch, x, h: float) -> np.ndarray:
+    """As :func:`central_differences` with the fourth-order stencil (f(x - 2h) - 8 f(x - h) + 8 f(x + h)
+    - f(x + 2h)) / 12 h, the batch x +- h e_i then x +- 2h e_i (4n, n) in one call. Error O(h^4 |f^(5)|)
+    from truncation plus O(eps |f| / h) from rounding: h ~ 1e-3 reaches ~1e-12 where h^2 needs 1e-5."""
+    y = np.asarray(f_batch(np.concatenate([plus_minus(x, h), plus_minus(x, 2 * h)])))
+    near, far = y[: 2 * len(x)], y[2 * len(x) :]
+    return np.moveaxis((8 * (near[0::2] - near[1::2]) - (far[0::2] - far[1::2])) / (12 * h), 0, -1)
+
+
 def compiled_by(f, *args, **kwargs) -> tuple[object, list[str]]:
     """``f(*args, **kwargs)`` and the names of the JAX monitoring events it caused among :data:`TRACE` and
     :data:`COMPILE` (empty: every program it ran was already traced and compiled in this process)."""

@@ -2,7 +2,9 @@
 
 - Every fenced ```python block runs, each in a fresh namespace, in a scratch folder that holds a link
   to ``tensejax/`` (so that ``tensejax/examples/...`` paths resolve). A block preceded by the line
-  ``<!-- no-test -->`` is skipped; blocks that are not meant to run are fenced as ```text. A block
+  ``<!-- no-test -->`` (a long computation) is not run but checked statically: it parses, imports, reads
+  attributes that exist and calls with arguments its callables' signatures accept; blocks that are not
+  meant to run are fenced as ```text. A block
   preceded by ``<!-- run by tests/FILE.py -->`` is run by that file instead (it finds the block by the
   marker and checks what the block computes; here: that the file does so).
 - Every ``tensejax ...`` command line in a ```bash block parses with the real parser (nothing is run),
@@ -13,7 +15,9 @@
 
 from __future__ import annotations
 
+import ast
 import contextlib
+import inspect
 import io
 import json
 import os
@@ -78,7 +82,8 @@ def _id(b: Block) -> str:
 
 
 ALL = [b for page in PAGES for b in blocks(page)]
-PYTHON = [b for b in ALL if b.lang == "python" and b.run_by is None]
+PYTHON = [b for b in ALL if b.lang == "python" and b.run_by is None and not b.skip]
+NOT_RUN_PYTHON = [b for b in ALL if b.lang == "python" and b.skip]  # too long to run: checked statically
 SHELL = [b for b in ALL if b.lang in SHELLS]
 
 
@@ -95,14 +100,44 @@ def scratch(tmp_path_factory):
 @pytest.mark.parametrize("block", PYTHON, ids=_id)
 def test_python_block_runs(block: Block, scratch, monkeypatch):
     page = str(block.page.relative_to(ROOT))
-    if block.skip:
-        pytest.skip(f"marked {NO_TEST}")
     if page in NOT_RUN and not RUN_ALL:
         pytest.skip(f"{page} is in NOT_RUN: {NOT_RUN[page]}")
     monkeypatch.chdir(scratch)
     code = compile(block.code, _id(block), "exec")
     with contextlib.redirect_stdout(io.StringIO()):
         exec(code, {"__name__": "__main__"})  # a fresh namespace per block
+
+
+@pytest.mark.parametrize("block", NOT_RUN_PYTHON, ids=_id)
+def test_python_block_not_run_uses_the_api_as_it_is(block: Block):
+    """A block marked ``<!-- no-test -->`` (a long computation) is not run, but it parses, its imports
+    import, every attribute it reads from an imported name exists, and every call of an imported callable
+    binds to its signature (the number of positional arguments, the keyword names)."""
+    tree = ast.parse(block.code, _id(block))
+    names: dict = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            exec(compile(ast.Module([node], []), _id(block), "exec"), names)  # noqa: S102
+
+    def resolve(node):  # the object an expression of imported names and attributes stands for, or None
+        if isinstance(node, ast.Name):
+            return names.get(node.id)
+        if isinstance(node, ast.Attribute) and (base := resolve(node.value)) is not None:
+            assert hasattr(base, node.attr), f"{_id(block)}: {ast.unparse(node)} does not exist"
+            return getattr(base, node.attr)
+        return None
+
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute):
+            resolve(node)
+        if isinstance(node, ast.Call) and callable(f := resolve(node.func)):
+            if any(isinstance(a, ast.Starred) for a in node.args) or any(k.arg is None for k in node.keywords):
+                continue
+            try:
+                signature = inspect.signature(f)
+            except (TypeError, ValueError):  # a builtin without one
+                continue
+            signature.bind(*node.args, **{k.arg: k.value for k in node.keywords})
 
 
 @pytest.mark.parametrize("block", [b for b in ALL if b.run_by], ids=_id)

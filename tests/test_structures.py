@@ -128,22 +128,27 @@ def test_anchored_starts_reach_the_straight_paths_equilibria(pups3):
 
 
 def test_pups3_gradients_match_hand_model(pups3):
-    """d x / d (rho, K) through the description's solve equals the hand model's (both by implicit
-    differentiation, in different coordinates) under gravity."""
+    """d x / d (rho, K) through the description's solve (implicit differentiation, nodal coordinates) equals
+    the fourth-order central differences of the hand model's solves (its own coordinates and solver) under
+    gravity, every perturbed point in one batch."""
     rho = jnp.array([[2.0, 2.1, 1.9], [2.3, 1.8, 2.0], [1.9, 1.9, 2.4]])
     m = 0.02 / G
 
     def ours(rho, K):
         return tensegrity.solve(pups3, rho, params=pups3_params(pups3, K, m)).output
 
-    def hand(rho, K):
-        return tj.solve(rho, tj.Params(K=K, m=m)).x
+    def hand(u):  # u (k, 4): the three actuator lengths and K of each perturbed copy -> x (k, 3, 3)
+        r = np.asarray(rho)[None] + u[:, None, :3] - [2.0, 2.0, 2.0]
+        e = tj.solve(r.reshape(-1, 3), tj.Params(K=np.repeat(u[:, 3], 3), m=m))
+        assert np.all(np.asarray(e.status) == CONVERGED)
+        return np.asarray(e.x).reshape(len(u), 3, 3)
 
     # the points are independent: the jacobian of the sum over points stacks the per-point jacobians
     j_ours = tj.jit(jax.jacfwd(lambda r, K: ours(r, K).sum(0), argnums=(0, 1)))(rho, 1.0)
-    j_hand = tj.jit(jax.jacfwd(lambda r, K: hand(r, K).sum(0), argnums=(0, 1)))(rho, 1.0)
-    np.testing.assert_allclose(np.asarray(j_ours[0]), np.asarray(j_hand[0]), atol=1e-9)
-    np.testing.assert_allclose(np.asarray(j_ours[1]), np.asarray(j_hand[1]), atol=1e-9)
+    # each point moved by the same du = (d rho1, d rho2, d rho3, dK): d x_p / d rho_j and d x_p / d K
+    fd = helpers.central_differences_4(hand, [2.0, 2.0, 2.0, 1.0], 1e-3)  # (3 points, 3, 4)
+    np.testing.assert_allclose(np.asarray(j_ours[0]), np.moveaxis(fd[..., :3], 0, 1), atol=1e-9)
+    np.testing.assert_allclose(np.asarray(j_ours[1]), fd[..., 3].sum(0), atol=1e-9)
 
 
 def test_pups3_inverse_matches_closed_form(pups3):
