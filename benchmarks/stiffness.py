@@ -3,7 +3,8 @@
 Both methods start from the same inverse statics on an n x n grid; the exact one then linearises
 the KKT system once per point, the paper's method (Sec. 3.4, Eq. 18) solves 19 more equilibria per
 point (the unloaded one and +-df on every node and axis, df = K/1000). Reports wall times (after a
-warm-up call that compiles both), their ratio, the time of the stiffness step alone, and the
+warm-up call that compiles both: the first whole map, which also compiles the small eager programs of
+its last chunk's shape, and a second one), the second maps' ratio, the time of the stiffness step alone, and the
 finite-difference error against the exact values inside the workspace.
 
     python benchmarks/stiffness.py [--n 101] [--out FILE]
@@ -40,8 +41,9 @@ def main() -> None:
 
     stiffness.stiffness_map(args.z, 3, params=params, method="exact")  # compile (one chunk shape)
     stiffness.stiffness_map(args.z, 3, params=params, method="fd")
-    exact, t_exact = timed(lambda: run("exact"))
-    fd, t_fd = timed(lambda: run("fd"))
+    # the first whole map also compiles the small eager programs of its last, partial, chunk's shape
+    (exact, t_exact_first), (fd, t_fd_first) = timed(lambda: run("exact")), timed(lambda: run("fd"))
+    t_exact, t_fd = timed(lambda: run("exact"))[1], timed(lambda: run("fd"))[1]
 
     print(f"maps: exact {t_exact:.2f} s, fd {t_fd:.2f} s", file=sys.stderr)
 
@@ -63,6 +65,7 @@ def main() -> None:
         "points_inside": int(exact.inside.sum()),
         "points_inside_fd": int(fd.inside.sum()),
         "map_seconds": {"exact": t_exact, "fd_paper": t_fd},
+        "first_map_seconds": {"exact": t_exact_first, "fd_paper": t_fd_first},
         "map_time_ratio_fd_over_exact": t_fd / t_exact,
         "stiffness_step_seconds_per_point": {
             "exact": t_step_exact / stiffness.MAP_CHUNK,

@@ -52,6 +52,16 @@ def test_map_batched_matches_a_loop_over_points_for_any_shape_and_chunk():
         np.testing.assert_allclose(out, loop, rtol=0, atol=1e-13)  # same formula, round-off only
 
 
+def test_runners_from_the_environment(monkeypatch):
+    for value, expected in (("", batch.CORES), ("3", 3), (" 1 ", 1)):
+        monkeypatch.setenv("TENSEJAX_RUNNERS", value)
+        assert batch._runners() == expected
+    for value in ("0", "-2", "two", "1.5"):
+        monkeypatch.setenv("TENSEJAX_RUNNERS", value)
+        with pytest.raises(ValueError, match="TENSEJAX_RUNNERS must be a positive whole number"):
+            batch._runners()
+
+
 def _lapack_solve(a, b):
     return jax.numpy.linalg.solve(a, b)  # LAPACK's getrf on the CPU
 
