@@ -167,11 +167,11 @@ def _program(point: Point, flat, chunk: int, devices: tuple):
     return map_batched(point, flat, (n,), chunk, devices)
 
 
-def _compiled(point: Point, points, chunk: int, devices: tuple) -> tuple[Callable, int]:
+def _compiled(point: Point, points, chunk: int, devices: tuple, chunks: int = 2) -> tuple[Callable, int]:
     """:func:`_program` of ``point`` compiled for chunks like ``points`` (on one device, the program exported
     to the cache, :func:`tensejax.cache.exported`: traced once for every process; else jitted, jax's caches
-    holding its trace and compiled form for the next call) and how many chunks it may run at once:
-    :data:`RUNNERS`, or 1 for a program with a LAPACK custom call (they hang concurrent runs)."""
+    holding its trace and compiled form for the next call) and how many of ``chunks`` chunks it may run at
+    once: :data:`RUNNERS`, or 1 for a program with a LAPACK custom call (they hang concurrent runs)."""
     one = devices == tuple(jax.local_devices()[:1])  # one device of this process
     args = ("map_points", point, chunk), CPU_COMPILER_OPTIONS
     run = exported(lambda p: map_batched(point, p, (chunk,), chunk, devices), (points,), *args) if one else None
@@ -180,6 +180,8 @@ def _compiled(point: Point, points, chunk: int, devices: tuple) -> tuple[Callabl
         run, text = lowered.compile(), lowered.as_text
     else:
         text = run.text
+    if chunks == 1 or RUNNERS == 1:
+        return run, 1
     key = (point, chunk, devices, jax.tree.structure(points), tuple(np.shape(a) for a in jax.tree.leaves(points)))
     if key not in _RUNNERS:
         _RUNNERS[key] = 1 if "custom_call @lapack" in text() else RUNNERS
@@ -208,10 +210,10 @@ def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DE
     pick = np.minimum(np.arange(-(-n // size) * size), n - 1)
     host = [flat(np.asarray(a), np)[pick] for a in leaves]
     points = lambda i: tree.unflatten([a[i : i + size] for a in host])  # noqa: E731
-    run, runners = _compiled(point, points(0), chunk, devices)
+    starts = range(0, len(pick), size)
+    run, runners = _compiled(point, points(0), chunk, devices, len(starts))
     ran = lambda i: jax.tree.map(np.asarray, jax.block_until_ready(run(points(i))))  # noqa: E731
     out, out_tree = None, None
-    starts = range(0, len(pick), size)
     # chunk by chunk into host arrays, ``runners`` chunks at a time, each waited for in its own thread
     with ThreadPoolExecutor(min(runners, len(starts))) as pool:
         for i, part in zip(starts, pool.map(ran, starts), strict=True):
