@@ -469,6 +469,24 @@ def test_the_limit_is_genuine(sweeps, half):
     assert near < 0.1 and far > 0.5 and far > 10 * near
 
 
+@pytest.mark.parametrize("max_trips", [400, 3])
+def test_the_eigenvalue_is_the_one_at_the_point_returned(sweeps, max_trips):
+    """Wherever continuation stops (converged, at a limit, at the trip cap), the smallest reduced-Hessian
+    eigenvalue reported is the one at the q and load factor returned, recomputed independently: the
+    KKT matrix the solver reads it from is computed at that point, after any Newton polish."""
+    level, rho, params, tripod, e = sweeps
+    if max_trips != 400:
+        e = tj.solve(rho, params, tripod=tripod, options=tj.Options(max_trips=max_trips))
+    status = np.asarray(e.status)
+    assert np.any(status == CONVERGED) and np.any(status == (tj.Status.MAX_TRIPS if max_trips == 3 else tj.Status.FOLD))
+    for i in np.flatnonzero(np.isfinite(np.asarray(e.min_reduced_hessian_eig))):
+        r, p, loads = point(i, rho, params, np.zeros((N, 3, 3)), tripod)
+        t = float(e.load_factor[i])
+        eig = reduced_hessian(np.asarray(e.q[i]), r, p._replace(m=p.m * t), pups3.Loads(loads.forces, loads.tripod * t))
+        # the two computations round differently by ~1e-11 of the Hessian's O(K) entries (point 597: 1.7e-11)
+        np.testing.assert_allclose(e.min_reduced_hessian_eig[i], eig, rtol=1e-7, atol=1e-10, err_msg=f"point {i}")
+
+
 @pytest.mark.parametrize(
     "params, word",
     [
