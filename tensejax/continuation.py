@@ -127,8 +127,6 @@ def exact_criterion(criterion) -> bool | jax.Array:
 class _Trip(NamedTuple):
     z: jax.Array  # current Newton iterate at load factor t_try
     z_acc: jax.Array  # last accepted equilibrium
-    J_acc: jax.Array  # the KKT matrix of its acceptance
-    stale: jax.Array  # whether z_acc is that iterate polished (then J_acc is the matrix before the polish)
     zdot_acc: jax.Array  # tangent dz/dt there
     z_pred: jax.Array  # predictor of the current increment
     t_acc: jax.Array
@@ -142,16 +140,14 @@ class _Trip(NamedTuple):
     done: jax.Array
     started: jax.Array  # whether the reference point (t = 0) has been accepted
     retry: jax.Array  # whether the current increment follows a failed one
-    final: jax.Array  # whether this trip only computes the KKT matrix at z_acc (the lane has stopped)
 
 
 class Reached(NamedTuple):
-    """What :func:`continuation` returns: the last accepted equilibrium z at load factor t, the KKT
-    matrix J there (Eq. 14's dF/dz at z and t), why continuation stopped (``status``, CONVERGED when
-    t = 1) and the Newton (and quasi-Newton) iterations it took."""
+    """What :func:`continuation` returns: the last accepted equilibrium z at load factor t, why
+    continuation stopped (``status``, CONVERGED when t = 1) and the Newton (and quasi-Newton)
+    iterations it took."""
 
     z: jax.Array
-    J: jax.Array
     t: jax.Array
     status: jax.Array
     iterations: jax.Array
@@ -160,12 +156,9 @@ class Reached(NamedTuple):
 def first_increment(model: Model, inverse: bool, z0, theta0, theta1, opts: Options):
     """The corrector of the first increment, the whole load at once (for most points the only one):
     the tangent predictor from the reference z0, then Broyden iterations at t = 1 starting from the
-    inverse of the reference's KKT matrix (one factorisation, then residuals only). Past the tolerance
-    the iterations go on while the residual still halves, down to ``1e-4 tol``: an iterate that gets
-    there is accepted without a Newton polish, so that the KKT matrix :func:`continuation` tests it with
-    is the one at the equilibrium it returns. Returns whether the reference is admissible, its KKT
-    matrix, the iterate reached, the predictor, the tangent dz/dt at the reference, and the iteration
-    count; :func:`continuation` tests or corrects the iterate."""
+    inverse of the reference's KKT matrix (one factorisation, then residuals only). Returns whether
+    the reference is admissible, the iterate reached, the predictor, the tangent dz/dt at the
+    reference, and the iteration count; :func:`continuation` tests or corrects the iterate."""
     fun = partial(kkt_residual, model, inverse)
     F0, J0, dF0 = linearise(model, inverse, z0, theta0, theta1, 0.0)
     ok = (jnp.max(jnp.abs(F0)) <= opts.tol) & (
@@ -175,7 +168,7 @@ def first_increment(model: Model, inverse: bool, z0, theta0, theta1, opts: Optio
     zdot = sol[:, -1]
 
     def broyden(c):
-        z, F, H, k, _ = c
+        z, F, H, k = c
         dz = -H @ F
         dz = dz * jnp.minimum(1.0, opts.max_step / jnp.max(jnp.abs(dz)))
         z = z + dz
@@ -184,24 +177,22 @@ def first_increment(model: Model, inverse: bool, z0, theta0, theta1, opts: Optio
         Hy = H @ (F_new - F)
         d = dz @ Hy
         H = H + jnp.where(d != 0.0, 1.0, 0.0) * jnp.outer(dz - Hy, dz @ H) / jnp.where(d != 0.0, d, 1.0)
-        return z, F_new, H, k + 1, jnp.max(jnp.abs(F))
+        return z, F_new, H, k + 1
 
     def going(c):
         r = jnp.max(jnp.abs(c[1]))
-        finer = (r > 1e-4 * opts.tol) & (r < 0.5 * c[4])  # below the tolerance, on while it still halves
-        return ((r > opts.tol) | finer) & (c[3] < opts.broyden_steps) & jnp.isfinite(r)
+        return (r > opts.tol) & (c[3] < opts.broyden_steps) & jnp.isfinite(r)
 
     z_pred = z0 + zdot
-    init = (z_pred, fun(z_pred, theta1), sol[:, :-1], 0, jnp.asarray(jnp.inf))
-    z, _, _, k, _ = jax.lax.while_loop(going, broyden, init)
-    return ok, J0, z, z_pred, zdot, k
+    z, _, _, k = jax.lax.while_loop(going, broyden, (z_pred, fun(z_pred, theta1), sol[:, :-1], 0))
+    return ok, z, z_pred, zdot, k
 
 
 def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options) -> Reached:
     """Follow the equilibrium from theta0 (where z0 is one) to theta1 along theta(t) = lerp, t in [0, 1].
 
-    The first increment is the whole load, corrected by :func:`first_increment`; from there a flat state
-    machine, one Newton iteration or one decision per trip (so a batch costs the largest total
+    The first increment is the whole load, corrected by :func:`first_increment`; from there a flat
+    state machine, one Newton iteration or one decision per trip (so a batch costs the largest total
     iteration count, not products of nested maxima): Newton corrects the iterate at t_try; once
     converged, the point is accepted if it is near its tangent predictor (no jump) and admissible
     (stable for the exact criterion, cables taut, actuators compressed), and the increment doubles (unless
@@ -211,10 +202,8 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
     iteration on (a monotonicity test: beyond a fold the iterates wander for all ``increment_steps``), the
     increment halves, down to ``min_increment``; an increment of at least 4 ``min_increment`` whose predictor
     is already inadmissible halves at once, before any Newton step (the decisions that end continuation are
-    always taken at corrected points). A point accepted with a residual above 1e-4 ``tol`` takes the
-    Newton step from it (a quadratic polish); one whose last accepted point was polished takes one more
-    trip when it stops (done, or at ``max_trips``), at that point, for the KKT matrix there. Returns the
-    last accepted equilibrium, its KKT matrix, its load factor, and why it stopped when ``t < 1``.
+    always taken at corrected points). Returns the last accepted equilibrium, its load factor,
+    and why it stopped when ``t < 1``.
     """
     n = model.n_q
 
@@ -239,12 +228,9 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         fail_reason = jnp.where(conv, reason, jnp.where(s.started, Status.FOLD, Status.MAX_STEPS))
 
         t_acc = jnp.where(accept, s.t_try, s.t_acc)
-        # the Newton step at a converged point is free and small: take it (quadratic polish), unless the
-        # point is already as good as a polish makes it (then J is the KKT matrix at the point returned)
-        polish = jnp.where((r > 1e-4 * opts.tol) & (jnp.max(jnp.abs(dz)) < 1e-8), dz, 0.0)
+        # the Newton step at a converged point is free and small: take it (quadratic polish)
+        polish = jnp.where(jnp.max(jnp.abs(dz)) < 1e-8, dz, 0.0)
         z_acc = jnp.where(accept, s.z + polish, s.z_acc)
-        J_acc = jnp.where(accept, J, s.J_acc)
-        stale = jnp.where(accept, jnp.any(polish != 0.0), s.stale)
         zdot_acc = jnp.where(accept, zdot, s.zdot_acc)
         finished = accept & (s.t_try >= 1.0)
         grown = jnp.where(s.started & ~s.retry, 2.0 * s.dt, s.dt)
@@ -255,43 +241,31 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         t_try = jnp.where(dt >= 1.0 - t_acc, 1.0, t_acc + dt)
         z_pred = z_acc + (t_try - t_acc) * zdot_acc
         step = dz * jnp.minimum(1.0, opts.max_step / jnp.max(jnp.abs(dz)))
-        trips = s.trips + 1
-        stopped = gave_up | finished | (trips >= opts.max_trips)
-        capped = jnp.where(stopped, Status.MAX_TRIPS, s.status)
-        # a point that stops at a polished z_acc takes one more trip, there, for its KKT matrix
-        final = stopped & stale
-        moved = _Trip(
-            z=jnp.where(final, z_acc, jnp.where(new_increment, z_pred, s.z + step)),
-            J_acc=J_acc,
-            stale=stale,
+        return _Trip(
+            z=jnp.where(new_increment, z_pred, s.z + step),
             z_acc=z_acc,
             zdot_acc=zdot_acc,
             z_pred=jnp.where(new_increment, z_pred, s.z_pred),
             t_acc=t_acc,
-            t_try=jnp.where(final, t_acc, jnp.where(new_increment, t_try, s.t_try)),
+            t_try=jnp.where(new_increment, t_try, s.t_try),
             dt=dt,
             k=jnp.where(new_increment, 0, s.k + 1),
             r=jnp.where(new_increment, jnp.inf, r),
-            trips=trips,
+            trips=s.trips + 1,
             iterations=s.iterations + jnp.where(new_increment, 0, 1),
-            status=jnp.where(gave_up, fail_reason, jnp.where(finished, Status.CONVERGED, capped)),
-            done=stopped & ~final,
+            status=jnp.where(gave_up, fail_reason, jnp.where(finished, Status.CONVERGED, s.status)),
+            done=gave_up | finished,
             started=s.started | accept,
             retry=jnp.where(new_increment, fail, s.retry),
-            final=final,
         )
-        recorded = s._replace(J_acc=J, stale=jnp.zeros((), bool), trips=trips, done=jnp.ones((), bool))
-        return jax.tree.map(lambda a, b: jnp.where(s.final, a, b), recorded, moved)
 
     # where the reference is admissible, the machine starts at the corrected first increment (t = 1);
     # elsewhere at the reference (t = 0), whose first trip reports why it cannot be accepted
-    ok, J0, z1, z_pred, zdot, k = first_increment(model, inverse, z0, theta0, theta1, opts)
+    ok, z1, z_pred, zdot, k = first_increment(model, inverse, z0, theta0, theta1, opts)
     zero = jnp.zeros(())
     init = _Trip(
         z=jnp.where(ok, z1, z0),
         z_acc=z0,
-        J_acc=J0,
-        stale=jnp.zeros((), bool),
         zdot_acc=jnp.where(ok, zdot, 0.0),
         z_pred=jnp.where(ok, z_pred, z0),
         t_acc=zero,
@@ -302,14 +276,13 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         trips=0,
         iterations=jnp.where(ok, k, 0),
         status=jnp.asarray(Status.MAX_STEPS, jnp.int32),
-        done=jnp.zeros((), bool),
+        done=False,
         started=ok,
         retry=False,
-        final=jnp.zeros((), bool),
     )
-    s = jax.lax.while_loop(lambda s: ~s.done & ((s.trips < opts.max_trips) | s.final), body, init)
+    s = jax.lax.while_loop(lambda s: ~s.done & (s.trips < opts.max_trips), body, init)
     status = jnp.where(s.done, s.status, Status.MAX_TRIPS)  # stopped by the trip cap, not by a decision
-    return Reached(z=s.z_acc, J=s.J_acc, t=s.t_acc, status=status, iterations=s.iterations)
+    return Reached(z=s.z_acc, t=s.t_acc, status=status, iterations=s.iterations)
 
 
 _OUTSIDE: contextvars.ContextVar[tuple | None] = contextvars.ContextVar("tensejax_called_back", default=None)
@@ -332,9 +305,8 @@ def _reach_point(model: Model, inverse: bool, z0, theta0, theta1, values):
 def _reached(z_shape) -> Reached:
     """The shapes and dtypes of a :class:`Reached` of unknowns of shape ``z_shape``."""
     real, integer = jax.dtypes.canonicalize_dtype(float), jax.dtypes.canonicalize_dtype(int)
-    array = lambda shape, dtype=real: jax.ShapeDtypeStruct(shape, dtype)  # noqa: E731
-    z_shape = tuple(z_shape)
-    return Reached(array(z_shape), array(z_shape * 2), array(()), array((), jnp.int32), array((), integer))
+    scalar = lambda dtype: jax.ShapeDtypeStruct((), dtype)  # noqa: E731
+    return Reached(jax.ShapeDtypeStruct(tuple(z_shape), real), scalar(real), scalar(jnp.int32), scalar(integer))
 
 
 def _reach_host(model: Model, inverse: bool, opts: Options, chunk: int, z0, theta0, theta1):

@@ -45,22 +45,6 @@ def _implicit_jvp(model, inverse, primals, tangents):
     return z, -linear_solve(J, rhs)
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0, 1))
-def known_matrix(model: Model, inverse: bool, z, theta, J):
-    """The KKT matrix at (z, theta) (:func:`kkt_matrix`) when it is already at hand: J, computed by the
-    continuation that reached z. Its derivative is that of :func:`kkt_matrix` at (z, theta), so that what
-    is read off it (the smallest eigenvalue of the reduced Hessian) differentiates as if it had been
-    computed here; J's own tangent is ignored."""
-    return J
-
-
-@known_matrix.defjvp
-def _known_matrix_jvp(model, inverse, primals, tangents):
-    z, theta, J = primals
-    _, (_, dJ) = jax.jvp(partial(kkt_matrix, model, inverse), (z, theta), tangents[:2])
-    return J, dJ
-
-
 # --- direct and inverse problems for one point ----------------------------------------------------
 
 
@@ -101,8 +85,7 @@ def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options, a
     z = implicit(model, inverse, stop(reached.z), theta_t)
     q, lam, u = split_unknowns(model, z, theta_t, inverse)
     _, params_t, loads_t = theta_t
-    F = kkt_residual(model, inverse, z, theta_t)
-    J = known_matrix(model, inverse, z, theta_t, stop(reached.J))
+    F, J = kkt_matrix(model, inverse, z, theta_t)
     n, m = model.n_q, model.n_constraints
     eig = reduced_hessian_min_eig(J[:n, :n], J[n : n + m, :n])
     # one stability test for the status and for ``stable``: the smallest eigenvalue at the point returned
