@@ -11,12 +11,12 @@ from __future__ import annotations
 import argparse
 import time
 
-import jax
 import numpy as np
-from report import emit, machine  # benchmarks/report.py, beside this script
+from equilibrium import MG, inputs  # benchmarks/equilibrium.py, beside this script: its loaded poses
+from report import emit, machine
 
 import tensejax as tj
-from tensejax import batch, closed, loads
+from tensejax import batch, loads
 
 
 def timed(fn):
@@ -34,10 +34,8 @@ def main() -> None:
     ap.add_argument("--out")
     args = ap.parse_args()
 
-    rng = np.random.default_rng(0)
-    x = np.column_stack([rng.uniform(-0.5, 0.5, args.n), rng.uniform(-0.5, 0.5, args.n), np.full(args.n, 2.0)])
-    rho = np.asarray(jax.vmap(closed.inverse, (0, None))(x, tj.Params().L))
-    loaded = tj.Params(m=0.02 / tj.Params().g)
+    rho = inputs(args.n)
+    loaded = tj.Params(m=MG / tj.Params().g)
     _, _, d = loads.direction_grid(None, None, 72, 36)
     d = d[np.argsort(d[:, 2], kind="stable")]  # as loads.bracket orders them
     fig5 = np.tile([2.0, 2.0, 2.0], (len(d), 1))
