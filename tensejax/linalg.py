@@ -1,7 +1,7 @@
 """Small dense linear algebra for the solver, batchable: LU solves, a null-space basis, symmetric
 eigenvalues and a definiteness test.
 
-Written with masks, static or loop-index slices and elementwise jnp ops over a static size, so that
+Written with masks, static, loop-index or pivot-index slices and elementwise jnp ops over a static size, so that
 vmap turns them into structure-of-arrays code along the batch axis: no LAPACK custom call (getrf,
 geqrf, syevd) enters a batched solve, where batched custom calls hop threads and were seen to hang
 the XLA CPU runtime (large vmapped chunks; any solve on two CPU devices).
@@ -14,24 +14,28 @@ import jax.numpy as jnp
 
 
 def _eliminate(M, B):
-    """Gaussian elimination with partial pivoting of [M, B] (M n x n, n > 0): one rolled loop step per
-    column, row swaps by masks (no gather), so the program stays small to compile. Returns the eliminated
-    [U, B'] and the number of row swaps."""
+    """Gaussian elimination with partial pivoting of [M, B] (M n x n, n > 0), the rows left in place: step
+    k takes as pivot the row of largest |entry| in column k among the rows not yet pivots and eliminates
+    column k from the others (one rolled loop step per column, the pivot row read by its index, the other
+    rows updated by a mask), so the program stays small to compile. Returns the eliminated [M', B'] and
+    the pivot rows in order: row ``order[k]`` of M' holds zeros in columns 0..k-1 (M' with its rows in
+    that order is upper triangular)."""
     n = M.shape[0]
     rows = jnp.arange(n)
     at = jax.lax.dynamic_index_in_dim
 
     def eliminate(k, carry):
-        W, swaps = carry
+        W, pivots, order = carry
         col = at(W, k, axis=1, keepdims=False)
-        is_p = rows == jnp.argmax(jnp.where(rows >= k, jnp.abs(col), -1.0))
-        is_k = rows == k
-        row_p = jnp.sum(jnp.where(is_p[:, None], W, 0.0), axis=0)
-        W = jnp.where(is_k[:, None], row_p, jnp.where(is_p[:, None], at(W, k, axis=0, keepdims=False), W))
-        col = jnp.where(is_k, jnp.sum(jnp.where(is_p, col, 0.0)), jnp.where(is_p, at(col, k, 0, keepdims=False), col))
-        return W - jnp.where(rows > k, col / row_p[k], 0.0)[:, None] * row_p[None, :], swaps + ~jnp.any(is_p & is_k)
+        p = jnp.argmax(jnp.where(pivots, -1.0, jnp.abs(col)))
+        row_p = at(W, p, axis=0, keepdims=False)
+        others = ~pivots & (rows != p)
+        W = W - jnp.where(others, col / row_p[k], 0.0)[:, None] * row_p[None, :]
+        return W, pivots | (rows == p), order.at[k].set(p)
 
-    return jax.lax.fori_loop(0, n - 1, eliminate, (jnp.concatenate([M, B], axis=1), jnp.asarray(0)))
+    start = (jnp.concatenate([M, B], axis=1), jnp.zeros(n, dtype=bool), jnp.zeros(n, dtype=int))
+    W, _, order = jax.lax.fori_loop(0, n, eliminate, start)
+    return W, order
 
 
 def lu_solve(M, B):
@@ -39,23 +43,23 @@ def lu_solve(M, B):
     n = M.shape[0]
     if n == 0:  # no unknowns (a model without constraints asks for its multipliers)
         return jnp.zeros_like(B)
-    W, _ = _eliminate(M, B)
-    at = jax.lax.dynamic_index_in_dim
+    W, order = _eliminate(M, B)
 
     def substitute(j, X):
         i = n - 1 - j
-        row = at(W, i, axis=0, keepdims=False)
-        return jax.lax.dynamic_update_index_in_dim(X, (row[n:] - row[:n] @ X) / at(row, i, 0, keepdims=False), i, 0)
+        row = jax.lax.dynamic_index_in_dim(W, order[i], axis=0, keepdims=False)
+        return X.at[i].set((row[n:] - row[:n] @ X) / row[i])
 
     return jax.lax.fori_loop(0, n, substitute, jnp.zeros_like(B))
 
 
 def determinant(M):
-    """det M (n x n) from :func:`_eliminate`: the product of the pivots, its sign flipped at every row
-    swap. Differentiable (through the elimination), and far smaller to differentiate than the product of
-    :func:`eigh`."""
-    W, swaps = _eliminate(M, jnp.zeros((M.shape[0], 0)))
-    return jnp.where(swaps % 2 == 0, 1.0, -1.0) * jnp.prod(jnp.diagonal(W))
+    """det M (n x n) from :func:`_eliminate`: the product of the pivots, its sign that of the permutation
+    of the pivot rows (-1 to the number of its inversions). Differentiable (through the elimination), and
+    far smaller to differentiate than the product of :func:`eigh`."""
+    W, order = _eliminate(M, jnp.zeros((M.shape[0], 0)))
+    inversions = jnp.sum(order[:, None] > order[None, :], where=jnp.triu(jnp.ones((len(order),) * 2, dtype=bool), 1))
+    return jnp.where(inversions % 2 == 0, 1.0, -1.0) * jnp.prod(W[order, jnp.arange(len(order))])
 
 
 def linear_solve(M, B):
