@@ -6,9 +6,11 @@
   that every arithmetic operation is elementwise on batch vectors (the form that made the Jacobi
   eigenvalues 7x faster); structural operations without arithmetic (pad, scatter, select) fall back to
   arrays of shape (..., 256).
-- The LU solve of J X = B (12 x 12, 2 and 13 right-hand sides): tensejax's rolled elimination
-  (``linalg.lu_solve``: one loop step per column over the whole matrix, row swaps by masks), the same
-  elimination unrolled on the shrinking trailing submatrix (static slices), and fully scalarised
+- The LU solve of J X = B (12 x 12, 2 and 13 right-hand sides; and 24 x 24 matrices with a KKT matrix's
+  zero block, 2 and 25, the size of the nodal 3-PUPS): tensejax's rolled elimination (``linalg.lu_solve``:
+  one loop step per column over the whole matrix, the rows left in place), the same with the pivot row
+  swapped into place by masks at every step (tensejax's form before 2026-12-22), an elimination unrolled
+  on the shrinking trailing submatrix (static slices), and, for 12 x 12, fully scalarised
   (``--scalar-rhs``: its right-hand side counts; 13 takes over a minute to compile).
 - Broyden's rank-one update of an n x n inverse Jacobian (``continuation.first_increment``), n = 12 with
   5 steps (the hand model) and n = 24 with 7 (the nodal 3-PUPS), with a stand-in residual.
@@ -130,9 +132,32 @@ def scalarise(f, *example):
     return lambda *args: [stacked(o) for o in evaluate(closed.jaxpr, closed.consts, [scalarised(a) for a in args])]
 
 
+def lu_row_swaps(M, R):
+    """linalg.lu_solve before 2026-12-22: the pivot row swapped into row k by masks at every step (a sum
+    over the rows for the pivot row, two selects over the whole matrix), back substitution in row order."""
+    n, rows, at = M.shape[0], jnp.arange(M.shape[0]), jax.lax.dynamic_index_in_dim
+
+    def eliminate(k, W):
+        col = at(W, k, axis=1, keepdims=False)
+        is_p = rows == jnp.argmax(jnp.where(rows >= k, jnp.abs(col), -1.0))
+        is_k = rows == k
+        row_p = jnp.sum(jnp.where(is_p[:, None], W, 0.0), axis=0)
+        W = jnp.where(is_k[:, None], row_p, jnp.where(is_p[:, None], at(W, k, axis=0, keepdims=False), W))
+        col = jnp.where(is_k, jnp.sum(jnp.where(is_p, col, 0.0)), jnp.where(is_p, at(col, k, 0, keepdims=False), col))
+        return W - jnp.where(rows > k, col / row_p[k], 0.0)[:, None] * row_p[None, :]
+
+    W = jax.lax.fori_loop(0, n - 1, eliminate, jnp.concatenate([M, R], axis=1))
+
+    def substitute(j, X):
+        i = n - 1 - j
+        return X.at[i].set((W[i, n:] - W[i, :n] @ X) / W[i, i])
+
+    return jax.lax.fori_loop(0, n, substitute, jnp.zeros_like(R))
+
+
 def lu_unrolled(M, R):
-    """linalg.lu_solve's elimination unrolled: step k works on the trailing (n - k) rows and columns by
-    static slices; the same back substitution (a rolled loop)."""
+    """Gaussian elimination with partial pivoting unrolled: step k works on the trailing (n - k) rows and
+    columns by static slices, the pivot row moved to the top by a mask; back substitution by a rolled loop."""
     n = M.shape[0]
     W, rows = jnp.concatenate([M, R], axis=1), []
     for k in range(n - 1):
@@ -235,20 +260,23 @@ def main() -> None:
     result["linearisation"] = {"vmapped": vmapped, "scalarised": scalar, "max_abs_difference": difference}
 
     result["lu"] = {}
-    for r in sorted({2, 13, *args.scalar_rhs}):
-        R = jnp.broadcast_to(jnp.eye(12, r), (B, 12, r)) + 0.1 * z[:, :, None]
-        solve = jax.vmap(linalg.lu_solve)
-        row, X = measure(solve, (J, R), args.repeat)
-        forms = {"rolled": row}
-        forms["unrolled"], X1 = measure(jax.vmap(lu_unrolled), (J, R), args.repeat)
-        deviation = [float(jnp.max(jnp.abs(X1 - X)))]
-        if r in args.scalar_rhs:
-            forms["scalarised"], X2 = measure(jax.vmap(lu_scalarised), (J, R), args.repeat)
-            deviation.append(float(jnp.max(jnp.abs(X2 - X))))
-        result["lu"][f"{r}_rhs"] = {**forms, "max_abs_difference_to_rolled": max(deviation)}
+    rng = np.random.default_rng(0)
+    kkt_like = rng.standard_normal((B, 24, 24))
+    kkt_like[:, 18:, 18:] = 0.0  # the zero block of a KKT matrix (6 constraints)
+    for n, M, counts in ((12, J, sorted({2, 13, *args.scalar_rhs})), (24, jnp.asarray(kkt_like), [2, 25])):
+        for r in counts:
+            R = jnp.broadcast_to(jnp.eye(n, r), (B, n, r)) + 0.1 * jnp.asarray(rng.standard_normal((B, n, 1)))
+            forms, X = {}, None
+            for name, solve in (("rolled", linalg.lu_solve), ("row_swaps", lu_row_swaps), ("unrolled", lu_unrolled)):
+                forms[name], Y = measure(jax.vmap(solve), (M, R), args.repeat)
+                X = Y if X is None else X
+                forms[name]["max_abs_difference_to_rolled"] = float(jnp.max(jnp.abs(Y - X)))
+            if n == 12 and r in args.scalar_rhs:
+                forms["scalarised"], Y = measure(jax.vmap(lu_scalarised), (M, R), args.repeat)
+                forms["scalarised"]["max_abs_difference_to_rolled"] = float(jnp.max(jnp.abs(Y - X)))
+            result["lu"][f"n{n}_{r}_rhs"] = forms
 
     result["broyden_updates"] = {}
-    rng = np.random.default_rng(0)
     for n, steps in ((12, 5), (24, 7)):
         H, F = jnp.asarray(rng.standard_normal((B, n, n))), jnp.asarray(rng.standard_normal((B, n)))
         result["broyden_updates"][f"n{n}_{steps}_steps"] = measure(
