@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from equilibrium import MG, inputs  # benchmarks/equilibrium.py, beside this script
-from jax._src import core as jax_core
+from jax.extend import core as jax_core
 from report import emit, machine
 
 import tensejax as tj
