@@ -20,9 +20,10 @@ RNG = np.random.default_rng(7)
 
 
 def test_lu_solve_matches_lapack_including_pivoting():
-    for n in (12, 15):  # direct and inverse KKT sizes
+    for n, m in ((12, 3), (15, 3), (24, 6)):  # direct and inverse KKT sizes of the 3-PUPS, and the nodal one's
         M = RNG.normal(size=(50, n, n))
         M[:, 0, 0] = 0.0  # a zero leading entry forces a row exchange
+        M[:, n - m :, n - m :] = 0.0  # and the zero block of a KKT matrix (its constraints' rows)
         B = RNG.normal(size=(50, n, 2))
         X = jax.vmap(lu_solve)(jnp.asarray(M), jnp.asarray(B))
         # both are backward stable; condition numbers of these draws stay below ~1e4
@@ -34,6 +35,11 @@ def test_determinant_matches_lapack_with_the_sign_of_the_row_swaps_and_its_deriv
         M = RNG.normal(size=(40, n, n))
         M[:20, 0, 0] = 0.0  # row exchanges forced: an odd or even number of them
         np.testing.assert_allclose(jax.vmap(determinant)(jnp.asarray(M)), np.linalg.det(M), rtol=1e-12, atol=0)
+    # permutation matrices: every pivot is a 1 found in another row, the determinant the permutation's sign
+    for _ in range(20):
+        perm = RNG.permutation(7)
+        P = np.eye(7)[perm]
+        assert float(determinant(jnp.asarray(P))) == np.linalg.det(P).round()
     M, dM = RNG.normal(size=(2, 6, 6))
     _, slope = jax.jvp(determinant, (jnp.asarray(M),), (jnp.asarray(dM),))
     # Jacobi's formula d det = det tr(M^-1 dM)
