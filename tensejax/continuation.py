@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .batch import Point, map_points, traced
-from .kkt import kkt_residual, lerp, linearise, point_status
+from .kkt import fold_margin, kkt_residual, lerp, linearise, point_status
 from .linalg import lu_solve
 from .model import Model
 from .solution import Status
@@ -140,6 +140,9 @@ class _Trip(NamedTuple):
     done: jax.Array
     started: jax.Array  # whether the reference point (t = 0) has been accepted
     retry: jax.Array  # whether the current increment follows a failed one
+    d_acc: jax.Array  # fold margin (kkt.fold_margin) at the last accepted equilibrium (NaN: unknown)
+    t_prev: jax.Array  # load factor of the accepted equilibrium before it
+    d_prev: jax.Array  # and its fold margin
 
 
 class Reached(NamedTuple):
@@ -151,6 +154,31 @@ class Reached(NamedTuple):
     t: jax.Array
     status: jax.Array
     iterations: jax.Array
+
+
+#: fraction of the predicted distance to a fold that an increment covers (:func:`fold_approach`)
+FOLD_APPROACH = 0.9
+
+
+def fold_approach(t_prev, d_prev, t_acc, d_acc, min_increment):
+    """The largest increment from t_acc that the fold margins (:func:`~tensejax.kkt.fold_margin`) d_prev at
+    t_prev and d_acc at t_acc allow: where the margin falls (d_prev > d_acc > 0), its straight line through
+    both reaches zero at t* = t_acc + (t_acc - t_prev) d_acc / (d_prev - d_acc), the fold predicted, and the
+    increment is the largest power of two not above FOLD_APPROACH (t* - t_acc), at least the one in
+    (min_increment, 2 min_increment]; elsewhere no bound (inf). Near a fold the increments close in on it
+    without the failed trials beyond it that halving takes. Powers of two, like the halved and doubled
+    increments, keep every load factor tried exact, so a point's continuation is the same bit for bit in
+    any program that computes it."""
+    falls = (t_prev < t_acc) & (d_prev > d_acc) & (d_acc > 0)
+    step = FOLD_APPROACH * (t_acc - t_prev) * d_acc / jnp.where(falls, d_prev - d_acc, 1.0)
+    step = jnp.maximum(_power_of_two_below(jnp.where(falls, step, 1.0)), _power_of_two_below(2.0 * min_increment))
+    return jnp.where(falls, step, jnp.inf)
+
+
+def _power_of_two_below(x):
+    """2^(e - 1) for x = m 2^e, m in [0.5, 1) (x > 0): the largest power of two not above x, exactly."""
+    _, e = jnp.frexp(x)
+    return jnp.ldexp(jnp.ones_like(x), e - 1)
 
 
 def first_increment(model: Model, inverse: bool, z0, theta0, theta1, opts: Options):
@@ -202,8 +230,10 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
     iteration on (a monotonicity test: beyond a fold the iterates wander for all ``increment_steps``), the
     increment halves, down to ``min_increment``; an increment of at least 4 ``min_increment`` whose predictor
     is already inadmissible halves at once, before any Newton step (the decisions that end continuation are
-    always taken at corrected points). Returns the last accepted equilibrium, its load factor,
-    and why it stopped when ``t < 1``.
+    always taken at corrected points). Where the fold margin (:func:`~tensejax.kkt.fold_margin`) falls from
+    the last accepted equilibrium but one to the last, every new increment, grown or halved, is at most
+    :data:`FOLD_APPROACH` of the distance to the fold its straight line predicts (:func:`fold_approach`).
+    Returns the last accepted equilibrium, its load factor, and why it stopped when ``t < 1``.
     """
     n = model.n_q
 
@@ -228,6 +258,10 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         fail_reason = jnp.where(conv, reason, jnp.where(s.started, Status.FOLD, Status.MAX_STEPS))
 
         t_acc = jnp.where(accept, s.t_try, s.t_acc)
+        t_prev = jnp.where(accept, s.t_acc, s.t_prev)
+        d_prev = jnp.where(accept, s.d_acc, s.d_prev)
+        d_acc = jnp.where(accept, fold_margin(model, J), s.d_acc)
+        toward = fold_approach(t_prev, d_prev, t_acc, d_acc, opts.min_increment)
         # the Newton step at a converged point is free and small: take it (quadratic polish)
         polish = jnp.where(jnp.max(jnp.abs(dz)) < 1e-8, dz, 0.0)
         z_acc = jnp.where(accept, s.z + polish, s.z_acc)
@@ -235,6 +269,7 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         finished = accept & (s.t_try >= 1.0)
         grown = jnp.where(s.started & ~s.retry, 2.0 * s.dt, s.dt)
         dt = jnp.where(accept, grown, jnp.where(fail, 0.5 * s.dt, s.dt))
+        dt = jnp.where(accept | fail, jnp.minimum(dt, toward), dt)
         dt = jnp.minimum(dt, 1.0 - t_acc)
         gave_up = fail & (~s.started | (0.5 * s.dt < opts.min_increment))
         new_increment = accept | fail
@@ -257,6 +292,9 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
             done=gave_up | finished,
             started=s.started | accept,
             retry=jnp.where(new_increment, fail, s.retry),
+            d_acc=d_acc,
+            t_prev=t_prev,
+            d_prev=d_prev,
         )
 
     # where the reference is admissible, the machine starts at the corrected first increment (t = 1);
@@ -279,6 +317,9 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         done=False,
         started=ok,
         retry=False,
+        d_acc=jnp.asarray(jnp.nan),
+        t_prev=zero,
+        d_prev=jnp.asarray(jnp.nan),
     )
     s = jax.lax.while_loop(lambda s: ~s.done & (s.trips < opts.max_trips), body, init)
     status = jnp.where(s.done, s.status, Status.MAX_TRIPS)  # stopped by the trip cap, not by a decision

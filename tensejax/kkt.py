@@ -13,7 +13,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from .linalg import lu_solve, positive_definite, reduced_hessian, smallest_eigenvalue
+from .linalg import lu_solve, positive_definite, reduced_hessian, smallest_eigenvalue, symmetric_pivots
 from .model import Model
 from .solution import Status
 
@@ -73,6 +73,15 @@ def point_status(model: Model, inverse: bool, exact, z, theta, J):
     status = model.admissible(lam, actuator_force(model, q, lam, u, params, loads))
     stable = positive_definite(reduced_hessian(J[:n, :n], J[n : n + m, :n]))
     return jnp.where(jnp.logical_and(exact, ~stable), Status.UNSTABLE, status)
+
+
+def fold_margin(model: Model, J):
+    """(det Z^T H Z)^2 from the KKT matrix J: it falls to zero at a limit of the load (a quadratic fold,
+    where one eigenvalue of the reduced Hessian vanishes like the square root of the distance to it,
+    Sec. 4.8), so that it falls about linearly there; continuation extrapolates it to place its increments
+    short of the fold (:func:`tensejax.continuation.continuation`)."""
+    n, m = model.n_q, model.n_constraints
+    return jnp.prod(symmetric_pivots(reduced_hessian(J[:n, :n], J[n : n + m, :n]))) ** 2
 
 
 def lerp(a, b, t):

@@ -242,12 +242,18 @@ def _smallest_eigenvalue_jvp(primals, tangents):
     return lam, v @ tangents[0] @ v
 
 
-def positive_definite(S):
-    """Whether the symmetric S is positive definite: every pivot of its symmetric elimination (an
-    unpivoted LDL^T) is positive (Sylvester's criterion). Only the sign is computed, no eigenvalue."""
-    ok = jnp.asarray(True)
+def symmetric_pivots(S):
+    """The pivots d_k of the symmetric elimination of S (an unpivoted LDL^T, n static steps): all positive
+    exactly when S is positive definite (Sylvester's criterion), and their product is det S."""
+    pivots = []
     for k in range(S.shape[0]):
         d = S[k, k]
-        ok = ok & (d > 0)
+        pivots.append(d)
         S = S.at[k + 1 :, k + 1 :].add(-jnp.outer(S[k + 1 :, k], S[k, k + 1 :]) / d)
-    return ok
+    return jnp.stack(pivots)
+
+
+def positive_definite(S):
+    """Whether the symmetric S is positive definite: every pivot of its symmetric elimination is positive
+    (:func:`symmetric_pivots`). Only the signs are read, no eigenvalue."""
+    return jnp.all(symmetric_pivots(S) > 0)

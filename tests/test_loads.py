@@ -16,6 +16,7 @@ import scipy.linalg
 import tensejax
 from tensejax import Params, Status, loads
 from tensejax.cli import run
+from tensejax.continuation import FOLD_APPROACH, fold_approach
 from tensejax.kkt import kkt_matrix, kkt_residual
 from tensejax.limit import limit_load
 from tensejax.loads import REASONS, allowable_forces, continuation_options, default_grid, direction
@@ -127,6 +128,67 @@ def test_downward_bifurcation():
     eig = np.asarray(past.min_reduced_hessian_eig).reshape(exact.max_force.shape)[:, 0]
     assert np.all(status == Status.SADDLE) and np.all(eig < 0)
     assert np.all(paper.max_force[:, 0] > 3 * exact.max_force[:, 0])
+
+
+def test_fold_approach_is_a_share_of_the_distance_to_the_zero_of_the_margins_line():
+    """continuation.fold_approach: for margins on a straight line c (t* - t) the increment is the largest
+    power of two not above FOLD_APPROACH (t* - t_acc), never below the power of two in (min_increment,
+    2 min_increment]; a margin that does not fall (or is not positive) sets no bound."""
+    t_star, c = 0.3, 2.0
+    for t_prev, t_acc in ((0.1, 0.2), (0.25, 0.29), (0.2999, 0.29995)):
+        step = float(fold_approach(t_prev, c * (t_star - t_prev), t_acc, c * (t_star - t_acc), 1e-6))
+        assert step == 2.0 ** np.floor(np.log2(max(FOLD_APPROACH * (t_star - t_acc), 2e-6)))
+    for d_prev, d_acc in ((0.1, 0.2), (0.1, 0.0), (np.nan, 0.1)):  # rising, zero, unknown
+        assert float(fold_approach(0.1, d_prev, 0.2, d_acc, 1e-6)) == np.inf
+
+
+def test_a_sharp_fold_ends_continuation_where_its_branch_ends():
+    """A Fig. 5 direction (v1 = -155 deg, v2 = 25 deg) whose branch turns sharply: the exact criterion stops
+    at a FOLD less than 2 min_increment below the load where the branch ends, found independently by
+    natural-parameter continuation (a NumPy Newton solve at steps of at most min_increment / 5, each
+    step refined until |dz/dt| stays below 5e4): there the KKT matrix turns singular (its smallest singular
+    value a hundredth of the one 40 min_increment before). (Continuation used to
+    step past this fold onto another branch and stop later where a cable slackens.)"""
+    v1, v2 = default_grid()
+    d = direction(v1[4], v2[22])
+    opts = continuation_options("exact", F_MAX, RES)
+    rows = np.broadcast_to(F_MAX * d, (48, 3))  # the batch shape of the other tests: one compiled solver
+    e = tensejax.solve(RHO, Params(), tripod=rows, options=opts, chunk=48)
+    assert int(e.status[0]) == Status.FOLD
+    t_limit = float(e.load_factor[0])
+    start = tensejax.solve(RHO, Params(), tripod=(t_limit - 40 * opts.min_increment) * rows, options=opts, chunk=48)
+    assert int(start.status[0]) == Status.CONVERGED
+
+    def residual(z, t):
+        return kkt_residual(MODEL, False, z, (jnp.asarray(RHO), Params(), Loads(jnp.zeros((3, 3)), t * rows[0])))
+
+    F, J = jax.jit(residual), jax.jit(jax.jacfwd(residual))
+
+    def newton(z, t):
+        for _ in range(30):
+            r = np.asarray(F(z, t))
+            if np.max(np.abs(r)) < 1e-13:
+                return z, True
+            z = z - np.linalg.solve(np.asarray(J(z, t)), r)
+        return z, False
+
+    t, z = t_limit - 40 * opts.min_increment, np.concatenate([start.q[0], start.lam[0]])
+    previous, h = None, opts.min_increment / 5
+    while h > 1e-13 and t < t_limit + 20 * opts.min_increment:
+        guess = z if previous is None else z + (z - previous[1]) * h / (t - previous[0])
+        z_new, ok = newton(guess, t + h)
+        if ok and np.max(np.abs(z_new - z)) <= 5e4 * h:
+            previous, z, t = (t, z), z_new, t + h
+            h = min(1.5 * h, opts.min_increment / 5)
+        else:
+            h /= 4
+
+    def smallest_singular_value(z, t):
+        return np.linalg.svd(np.asarray(J(z, t)), compute_uv=False)[-1]
+
+    assert t_limit <= t < t_limit + 2 * opts.min_increment
+    z_start = np.concatenate([start.q[0], start.lam[0]])
+    assert smallest_singular_value(z, t) < 0.01 * smallest_singular_value(z_start, t_limit - 40 * opts.min_increment)
 
 
 def test_cli_grid_json_matches_api(capsys):
