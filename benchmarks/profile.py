@@ -61,7 +61,7 @@ def phases(params):
         return kkt.kkt_residual(MODEL, False, z, theta1(rho))
 
     def check(z, rho, J):
-        return kkt.point_status(MODEL, False, True, z, theta1(rho), J)  # the exact criterion
+        return kkt.point_status(MODEL, False, True, z, theta1(rho), kkt.reduced_pivots(MODEL, J))  # the exact criterion
 
     def epilogue(z, rho, J):
         _, J = kkt.kkt_matrix(MODEL, False, z, theta1(rho))

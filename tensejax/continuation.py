@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .batch import Point, map_points, traced
-from .kkt import fold_margin, kkt_residual, lerp, linearise, point_status
+from .kkt import fold_margin, kkt_residual, lerp, linearise, point_status, reduced_pivots
 from .linalg import lu_solve
 from .model import Model
 from .solution import Status
@@ -190,7 +190,8 @@ def first_increment(model: Model, inverse: bool, z0, theta0, theta1, opts: Optio
     fun = partial(kkt_residual, model, inverse)
     F0, J0, dF0 = linearise(model, inverse, z0, theta0, theta1, 0.0)
     ok = (jnp.max(jnp.abs(F0)) <= opts.tol) & (
-        point_status(model, inverse, exact_criterion(opts.criterion), z0, theta0, J0) == Status.CONVERGED
+        point_status(model, inverse, exact_criterion(opts.criterion), z0, theta0, reduced_pivots(model, J0))
+        == Status.CONVERGED
     )
     sol = lu_solve(J0, jnp.concatenate([jnp.eye(len(z0)), -dF0[:, None]], axis=1))
     zdot = sol[:, -1]
@@ -243,7 +244,10 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         dz, zdot = sol[:, 0], sol[:, 1]
         r = jnp.max(jnp.abs(F))
         conv = r <= opts.tol
-        check = point_status(model, inverse, exact_criterion(opts.criterion), s.z, lerp(theta0, theta1, s.t_try), J)
+        pivots = reduced_pivots(model, J)
+        check = point_status(
+            model, inverse, exact_criterion(opts.criterion), s.z, lerp(theta0, theta1, s.t_try), pivots
+        )
         jump = s.started & (jnp.max(jnp.abs(s.z[:n] - s.z_pred[:n])) > opts.max_correction)
         reason = jnp.where(jump, Status.JUMP, check)
         accept = conv & (reason == Status.CONVERGED)
@@ -260,7 +264,7 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
         t_acc = jnp.where(accept, s.t_try, s.t_acc)
         t_prev = jnp.where(accept, s.t_acc, s.t_prev)
         d_prev = jnp.where(accept, s.d_acc, s.d_prev)
-        d_acc = jnp.where(accept, fold_margin(model, J), s.d_acc)
+        d_acc = jnp.where(accept, fold_margin(pivots), s.d_acc)
         toward = fold_approach(t_prev, d_prev, t_acc, d_acc, opts.min_increment)
         # the Newton step at a converged point is free and small: take it (quadratic polish)
         polish = jnp.where(jnp.max(jnp.abs(dz)) < 1e-8, dz, 0.0)

@@ -13,7 +13,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from .linalg import lu_solve, positive_definite, reduced_hessian, smallest_eigenvalue, symmetric_pivots
+from .linalg import lu_solve, reduced_hessian, smallest_eigenvalue, symmetric_pivots
 from .model import Model
 from .solution import Status
 
@@ -63,25 +63,31 @@ def multipliers(model: Model, q, u, params, loads):
     return lu_solve(A @ A.T, -(A @ g)[:, None])[:, 0]
 
 
-def point_status(model: Model, inverse: bool, exact, z, theta, J):
-    """Status of a converged point: stability (with ``exact``, a bool or a traced flag, the exact
-    criterion: the reduced Hessian is positive definite) and the model's admissibility rule (for the
-    3-PUPS: cable tension lambda > 0, actuator compression d eta/du > 0). J is the KKT matrix at z."""
+def reduced_pivots(model: Model, J):
+    """The symmetric pivots (:func:`~tensejax.linalg.symmetric_pivots`) of the reduced Hessian Z^T H Z read
+    off the KKT matrix J: all positive exactly at a strict local minimum (Sec. 4.8, Eqs. 45-47)."""
     n, m = model.n_q, model.n_constraints
+    return symmetric_pivots(reduced_hessian(J[:n, :n], J[n : n + m, :n]))
+
+
+def point_status(model: Model, inverse: bool, exact, z, theta, pivots):
+    """Status of a converged point: stability (with ``exact``, a bool or a traced flag, the exact
+    criterion: the reduced Hessian is positive definite, every one of its ``pivots``,
+    :func:`reduced_pivots` at z, positive) and the model's admissibility rule (for the 3-PUPS: cable
+    tension lambda > 0, actuator compression d eta/du > 0)."""
     q, lam, u = split_unknowns(model, z, theta, inverse)
     _, params, loads = theta
     status = model.admissible(lam, actuator_force(model, q, lam, u, params, loads))
-    stable = positive_definite(reduced_hessian(J[:n, :n], J[n : n + m, :n]))
+    stable = jnp.all(pivots > 0)
     return jnp.where(jnp.logical_and(exact, ~stable), Status.UNSTABLE, status)
 
 
-def fold_margin(model: Model, J):
-    """(det Z^T H Z)^2 from the KKT matrix J: it falls to zero at a limit of the load (a quadratic fold,
-    where one eigenvalue of the reduced Hessian vanishes like the square root of the distance to it,
-    Sec. 4.8), so that it falls about linearly there; continuation extrapolates it to place its increments
-    short of the fold (:func:`tensejax.continuation.continuation`)."""
-    n, m = model.n_q, model.n_constraints
-    return jnp.prod(symmetric_pivots(reduced_hessian(J[:n, :n], J[n : n + m, :n]))) ** 2
+def fold_margin(pivots):
+    """(det Z^T H Z)^2 from the reduced Hessian's ``pivots`` (:func:`reduced_pivots`): it falls to zero at a
+    limit of the load (a quadratic fold, where one eigenvalue of the reduced Hessian vanishes like the
+    square root of the distance to it, Sec. 4.8), so that it falls about linearly there; continuation
+    extrapolates it to place its increments short of the fold (:func:`tensejax.continuation.continuation`)."""
+    return jnp.prod(pivots) ** 2
 
 
 def lerp(a, b, t):

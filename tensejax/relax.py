@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 
 from .continuation import Options, exact_criterion
-from .kkt import kkt_residual, linearise, multipliers, point_status
+from .kkt import kkt_residual, linearise, multipliers, point_status, reduced_pivots
 from .linalg import lu_solve
 from .model import Model
 from .solution import Status
@@ -135,7 +135,7 @@ def relax(
     z, it = jax.lax.while_loop(going, newton, (jnp.concatenate([s.q, lam]), 0))
     F, J, _ = linearise(model, False, z, theta, theta, 0.0, with_t=False)
     residual = jnp.max(jnp.abs(F))
-    status = point_status(model, False, exact_criterion(opts.criterion), z, theta, J)
+    status = point_status(model, False, exact_criterion(opts.criterion), z, theta, reduced_pivots(model, J))
     status = jnp.where(residual <= opts.tol, status, Status.MAX_STEPS)
     status = jnp.where(jnp.all(jnp.isfinite(z)), status, Status.NONFINITE)
     return Relaxed(z=z, status=status.astype(jnp.int32), residual=residual, iterations=s.trips + it)
