@@ -1,7 +1,8 @@
 """tensejax: a differentiable, batched equilibrium engine for tensegrity mechanisms.
 
 The first model is the 3-PUPS spatial tensegrity mechanism (Arsenault & Gosselin). Importing
-tensejax enables float64 in JAX.
+tensejax enables float64 in JAX and, unless a compilation cache folder is configured already, tensejax's
+persistent cache (:func:`tensejax.cache.enable_persistent_cache`; ``TENSEJAX_NO_CACHE=1`` turns it off).
 """
 
 import jax
@@ -12,10 +13,14 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_cpu_enable_async_dispatch", False)
 
 from .batch import jit  # noqa: E402
+from .cache import enable_persistent_cache  # noqa: E402
 from .continuation import Options  # noqa: E402
 from .mechanisms import pups3_closed as closed  # noqa: E402
 from .mechanisms.pups3 import Loads, Params  # noqa: E402
 from .solution import Equilibrium, Status  # noqa: E402
 from .statics import inverse, solve  # noqa: E402
+
+if jax.config.jax_compilation_cache_dir is None:
+    enable_persistent_cache()  # compiled programs and traced solvers kept between processes
 
 __all__ = ["Equilibrium", "Loads", "Options", "Params", "Status", "closed", "inverse", "jit", "solve"]

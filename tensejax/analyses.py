@@ -72,9 +72,9 @@ def workspace_map(t: Tensegrity, axes: dict, *, params=None, loads=None, criteri
     return WorkspaceMap(values, e, np.asarray(e.status) == Status.CONVERGED)
 
 
-def _modes(t: Tensegrity, q, lam, u, p, f, rods):
-    mass = lambda q, u, p: nodal.mass_matrix(t.layout, u, p, rods)  # noqa: E731
-    return vibrations.natural_modes(t.model, mass, q, lam, u, p, f)
+def _modes(model, q, lam, u, p, f, rods):
+    mass = lambda q, u, p: nodal.mass_matrix(model.data, u, p, rods)  # noqa: E731
+    return vibrations.natural_modes(model, mass, q, lam, u, p, f)
 
 
 def modes(
@@ -86,7 +86,7 @@ def modes(
     ``rod_masses`` (member name -> mass), members as uniform thin rods. M must be positive definite on
     the tangent space (every moving node carries mass or is carried by a massive rod): elsewhere the
     frequencies are NaN and the status INVALID_INPUT."""
-    rods = np.zeros(len(t.structure.members))
+    rods = np.zeros(t.bucket.members)
     for name, m in (rod_masses or {}).items():
         if not (np.isfinite(m) and m >= 0):
             raise ValueError(f"rod mass of member {name!r} must be a finite mass >= 0, got {m}")
@@ -94,8 +94,12 @@ def modes(
     eq = tensegrity.solve(t, inputs, params=params, loads=loads, criterion=criterion)
     e = eq.equilibrium
     u, p, f, shape = tensegrity.broadcast(t, e.rho, params, tensegrity.node_loads(t, loads))
-    rods = jnp.broadcast_to(jnp.asarray(rods), shape + rods.shape)
-    w2, shapes = map_points(Point(_modes, (t,)), (e.q, e.lam, e.rho, p, f, rods), shape)
+    lay = t.layout
+    rods = np.broadcast_to(rods, shape + rods.shape)
+    args = (lay.pad_q(e.q), lay.pad_lam(e.lam), e.rho, lay.pad_params(p), lay.pad_loads(f), rods)
+    w2, shapes = map_points(Point(_modes), args, shape, shared=(t.model,))
+    k = lay.n_q - len(lay.constraints)  # the structure's own modes come first
+    w2, shapes = w2[..., :k], shapes[..., :k, lay.coordinates]
     ok = e.status == Status.CONVERGED
     massive = jnp.all(jnp.isfinite(w2), axis=-1)
     stable = ok & massive & jnp.all(w2 > 0, axis=-1)

@@ -102,31 +102,35 @@ def _chunked(fn, flat, n: int, chunk: int):
     return jax.tree.map(lambda a: a[:n], out)
 
 
-def map_batched(fn, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHUNK, devices=None):
-    """Apply the single-point ``fn(*args)`` to every point of ``args`` (a tuple of pytrees whose
+def map_batched(fn, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHUNK, devices=None, shared=()):
+    """Apply the single-point ``fn(*shared, *args)`` to every point of ``args`` (a tuple of pytrees whose
     leaves all have leading shape ``batch_shape``) and restore ``batch_shape`` on every output leaf.
+    ``shared`` (a tuple of pytrees) is the same for every point: one copy, not one per point (a
+    structure's arrays, :class:`~tensejax.model.Model`).
 
     With several jax devices (``devices``, default ``jax.devices()``: every GPU, or CPU devices made
     by ``XLA_FLAGS=--xla_force_host_platform_device_count``), the points are padded to a multiple of
-    the device count and split over a one-axis mesh with ``shard_map``; each device runs its share
-    ``chunk`` points at a time. Every point is computed by the same per-point program whatever the
-    split, so the results equal the single-device ones.
+    the device count and split over a one-axis mesh with ``shard_map`` (``shared`` replicated); each
+    device runs its share ``chunk`` points at a time. Every point is computed by the same per-point
+    program whatever the split, so the results equal the single-device ones.
     """
     n = math.prod(batch_shape)
     flat = jax.tree.map(lambda a: a.reshape((n,) + a.shape[len(batch_shape) :]), args)
     devices = jax.devices() if devices is None else list(devices)
+    local = lambda s, f, k: _chunked(lambda *a: fn(*s, *a), f, k, chunk)  # noqa: E731
     if len(devices) == 1:
-        out = _chunked(fn, flat, n, chunk)
+        out = local(shared, flat, n)
     else:
         k = len(devices)
         per_device = -(-n // k)
         flat = _pad(flat, n, per_device * k)  # copies of the last point, computed and dropped
         mesh = jax.sharding.Mesh(devices, ("batch",))
-        local = lambda f: _chunked(fn, f, per_device, chunk)  # noqa: E731
-        spec = PartitionSpec("batch")
+        specs = (PartitionSpec(), PartitionSpec("batch"))
         # purely local per-device work: no collective, so the replication check is not needed
-        out = jax.shard_map(local, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)(flat)
-        out = jax.tree.map(lambda a: a[:n], out)
+        run = jax.shard_map(
+            lambda s, f: local(s, f, per_device), mesh=mesh, in_specs=specs, out_specs=specs[1], check_vma=False
+        )
+        out = jax.tree.map(lambda a: a[:n], run(shared, flat))
     return jax.tree.map(lambda a: a.reshape(batch_shape + a.shape[1:]), out)
 
 
@@ -152,7 +156,8 @@ def broadcast_leaves(tree, batch_shape: tuple[int, ...], point_ndim):
 
 class Point(NamedTuple):
     """A per-point function ``fn(*static, *arrays)`` with its static arguments bound: hashable by
-    value (``fn`` a module-level function, ``static`` hashable), so that jit recognises it again."""
+    value (``fn`` a module-level function, ``static`` hashable), so that jit recognises it again. The
+    arrays are the shared ones (:func:`map_points`), then the point's own."""
 
     fn: Callable
     static: tuple = ()
@@ -162,27 +167,30 @@ class Point(NamedTuple):
 
 
 @jit(static_argnames=("point", "chunk", "devices"))
-def _program(point: Point, flat, chunk: int, devices: tuple):
+def _program(point: Point, shared, flat, chunk: int, devices: tuple):
     n = jax.tree.leaves(flat)[0].shape[0]
-    return map_batched(point, flat, (n,), chunk, devices)
+    return map_batched(point, flat, (n,), chunk, devices, shared)
 
 
-def _compiled(point: Point, points, chunk: int, devices: tuple, chunks: int = 2) -> tuple[Callable, int]:
-    """:func:`_program` of ``point`` compiled for chunks like ``points`` (on one device, the program exported
-    to the cache, :func:`tensejax.cache.exported`: traced once for every process; else jitted, jax's caches
-    holding its trace and compiled form for the next call) and how many of ``chunks`` chunks it may run at
-    once: :data:`RUNNERS`, or 1 for a program with a LAPACK custom call (they hang concurrent runs)."""
+def _compiled(point: Point, shared, points, chunk: int, devices: tuple, chunks: int = 2) -> tuple[Callable, int]:
+    """:func:`_program` of ``point`` compiled for chunks like ``points`` and shared arrays like ``shared`` (on
+    one device, the program exported to the cache, :func:`tensejax.cache.exported`: traced once for every
+    process; else jitted, jax's caches holding its trace and compiled form for the next call) and how many
+    of ``chunks`` chunks it may run at once: :data:`RUNNERS`, or 1 for a program with a LAPACK custom call
+    (they hang concurrent runs)."""
     one = devices == tuple(jax.local_devices()[:1])  # one device of this process
     args = ("map_points", point, chunk), CPU_COMPILER_OPTIONS
-    run = exported(lambda p: map_batched(point, p, (chunk,), chunk, devices), (points,), *args) if one else None
+    program = lambda s, p: map_batched(point, p, (chunk,), chunk, devices, s)  # noqa: E731
+    run = exported(program, (shared, points), *args) if one else None
     if run is None:
-        lowered = _program.lower(point, points, chunk, devices)
+        lowered = _program.lower(point, shared, points, chunk, devices)
         run, text = lowered.compile(), lowered.as_text
     else:
         text = run.text
     if chunks == 1 or RUNNERS == 1:
         return run, 1
-    key = (point, chunk, devices, jax.tree.structure(points), tuple(np.shape(a) for a in jax.tree.leaves(points)))
+    leaves, tree = jax.tree.flatten((shared, points))
+    key = (point, chunk, devices, tree, tuple((np.shape(a), np.result_type(a)) for a in leaves))
     if key not in _RUNNERS:
         _RUNNERS[key] = 1 if "custom_call @lapack" in text() else RUNNERS
     return run, min(_RUNNERS[key], RUNNERS)
@@ -191,11 +199,12 @@ def _compiled(point: Point, points, chunk: int, devices: tuple, chunks: int = 2)
 _RUNNERS: dict = {}  # chunks at once for each program of _compiled
 
 
-def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHUNK, devices=None):
+def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHUNK, devices=None, shared=()):
     """:func:`map_batched` of ``point`` as one compiled program of ``chunk`` points per device, whatever
     the batch shape: the points are flattened and padded on the host (copies of the last point,
     computed and dropped) and run :data:`RUNNERS` chunks at a time, so a new batch shape costs no
-    compilation.
+    compilation. ``shared`` (a tuple of pytrees, the same for every point: a model's data) is an argument
+    of the program, so that another value of it of the same shapes costs no compilation either.
 
     Under a transformation (inputs traced by jit, grad or vmap) or for an empty batch, the points go
     through the same jitted :func:`map_batched` as one program of the batch's own shape instead."""
@@ -203,16 +212,16 @@ def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DE
     n = math.prod(batch_shape)
     leaves, tree = jax.tree.flatten(args)
     flat = lambda a, xp: xp.reshape(a, (n,) + xp.shape(a)[len(batch_shape) :])  # noqa: E731
-    if n == 0 or traced(leaves):
-        out = _program(point, tree.unflatten([flat(a, jnp) for a in leaves]), chunk, devices)
+    if n == 0 or traced((leaves, shared)):
+        out = _program(point, shared, tree.unflatten([flat(a, jnp) for a in leaves]), chunk, devices)
         return jax.tree.map(lambda a: a.reshape(batch_shape + a.shape[1:]), out)
     size = chunk * len(devices)
     pick = np.minimum(np.arange(-(-n // size) * size), n - 1)
     host = [flat(np.asarray(a), np)[pick] for a in leaves]
     points = lambda i: tree.unflatten([a[i : i + size] for a in host])  # noqa: E731
     starts = range(0, len(pick), size)
-    run, runners = _compiled(point, points(0), chunk, devices, len(starts))
-    ran = lambda i: jax.tree.map(np.asarray, jax.block_until_ready(run(points(i))))  # noqa: E731
+    run, runners = _compiled(point, shared, points(0), chunk, devices, len(starts))
+    ran = lambda i: jax.tree.map(np.asarray, jax.block_until_ready(run(shared, points(i))))  # noqa: E731
     out, out_tree = None, None
     # chunk by chunk into host arrays, ``runners`` chunks at a time, each waited for in its own thread
     with ThreadPoolExecutor(min(runners, len(starts))) as pool:

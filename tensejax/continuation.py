@@ -78,37 +78,41 @@ CALLBACK_BACKENDS = ("cpu",)
 self-contained program, e.g. for ``jax.export``)."""
 
 
-def map_solves(point: Point, args: tuple, shape: tuple[int, ...], chunk: int, opts: Options, status_of, devices=None):
-    """:func:`~tensejax.batch.map_points` of a solver's per-point function ``point(*args, values)`` (values:
-    :func:`option_values` of ``opts``) in two passes: every point with its trips capped at
-    ``opts.first_pass_trips``, then the points whose status (``status_of(output)``) is MAX_TRIPS again with
-    ``opts.max_trips``, gathered into chunks of their own, and their outputs put back in place. Each lane of
-    a chunk computes its own point alone, and a cap only ends a lane's loop sooner, so the outputs are those
-    of a single pass. One pass where the cap does not apply (0, or not below ``max_trips``), for an empty
-    batch, for a batch of one chunk (on every device: a second pass would run a whole chunk again for the
-    points it takes, so it cannot end sooner) and under a transformation (the statuses are only known when
-    the program runs). ``devices``: as for :func:`~tensejax.batch.map_points` (default: every device).
+def map_solves(
+    point: Point, args: tuple, shape: tuple[int, ...], chunk: int, opts: Options, status_of, devices=None, shared=()
+):
+    """:func:`~tensejax.batch.map_points` of a solver's per-point function ``point(*shared, *args, values)`` (values:
+        :func:`option_values` of ``opts``) in two passes: every point with its trips capped at
+        ``opts.first_pass_trips``, then the points whose status (``status_of(output)``) is MAX_TRIPS again with
+        ``opts.max_trips``, gathered into chunks of their own, and their outputs put back in place. Each lane of
+        a chunk computes its own point alone, and a cap only ends a lane's loop sooner, so the outputs are those
+        of a single pass. One pass where the cap does not apply (0, or not below ``max_trips``), for an empty
+        batch, for a batch of one chunk (on every device: a second pass would run a whole chunk again for the
+        points it takes, so it cannot end sooner) and under a transformation (the statuses are only known when
+        the program runs). ``devices`` and ``shared``: as for :func:`~tensejax.batch.map_points` (default: every
+    device, nothing shared).
 
-    Under a transformation on a backend of :data:`CALLBACK_BACKENDS` (the CPU), the caller's program
-    holds each point's warm start and epilogue only: its :func:`continuation` is called back
-    (:func:`reach`) and runs here, outside the transformation, in the two passes of the engine's own
-    compiled chunks. It takes no derivative (its inputs and outputs are constants to the caller; the
-    derivatives come from the implicit function theorem at the equilibrium it reaches), so the
-    caller's program compiles without a copy of it."""
+        Under a transformation on a backend of :data:`CALLBACK_BACKENDS` (the CPU), the caller's program
+        holds each point's warm start and epilogue only: its :func:`continuation` is called back
+        (:func:`reach`) and runs here, outside the transformation, in the two passes of the engine's own
+        compiled chunks. It takes no derivative (its inputs and outputs are constants to the caller; the
+        derivatives come from the implicit function theorem at the equilibrium it reaches), so the
+        caller's program compiles without a copy of it."""
     values, n, cap = option_values(opts, shape), math.prod(shape), int(opts.first_pass_trips)
     tracing = traced(args)
     if tracing and n and jax.default_backend() in CALLBACK_BACKENDS:
-        return map_points(Point(_called_back, (point, opts, chunk)), (*args, values), shape, chunk, devices)
+        called_back = Point(_called_back, (point, opts, chunk))
+        return map_points(called_back, (*args, values), shape, chunk, devices, shared)
     if tracing or not 0 < cap < opts.max_trips or not n or n <= chunk * len(devices or jax.devices()):
-        return map_points(point, (*args, values), shape, chunk, devices)
-    out = map_points(point, (*args, option_values(opts._replace(max_trips=cap), shape)), shape, chunk, devices)
+        return map_points(point, (*args, values), shape, chunk, devices, shared)
+    capped = option_values(opts._replace(max_trips=cap), shape)
+    out = map_points(point, (*args, capped), shape, chunk, devices, shared)
     again = np.flatnonzero(np.asarray(status_of(out)).reshape(n) == Status.MAX_TRIPS)
     if not again.size:
         return out
     points = lambda a: a.reshape((n,) + a.shape[len(shape) :])  # noqa: E731  (the batch as one axis)
-    rest = map_points(
-        point, jax.tree.map(lambda a: points(np.asarray(a))[again], (*args, values)), again.shape, chunk, devices
-    )
+    subset = jax.tree.map(lambda a: points(np.asarray(a))[again], (*args, values))
+    rest = map_points(point, subset, again.shape, chunk, devices, shared)
 
     def put(a, b):
         a = np.array(a)
@@ -343,7 +347,7 @@ def _called_back(point: Point, opts: Options, chunk: int, *arrays):
         _OUTSIDE.reset(token)
 
 
-def _reach_point(model: Model, inverse: bool, z0, theta0, theta1, values):
+def _reach_point(inverse: bool, model: Model, z0, theta0, theta1, values):
     return continuation(model, inverse, z0, theta0, theta1, from_values(values))
 
 
@@ -354,11 +358,18 @@ def _reached(z_shape) -> Reached:
     return Reached(jax.ShapeDtypeStruct(tuple(z_shape), real), scalar(real), scalar(jnp.int32), scalar(integer))
 
 
-def _reach_host(model: Model, inverse: bool, opts: Options, chunk: int, z0, theta0, theta1):
-    """The callback of :func:`reach`: host arrays with any leading batch shape (``vmap_method="broadcast_all"``)."""
-    shape = np.shape(z0)[:-1]
-    args = jax.tree.map(lambda a: np.broadcast_to(a, shape + np.shape(a)[len(shape) :]), (z0, theta0, theta1))
-    out = map_solves(Point(_reach_point, (model, inverse)), args, shape, chunk, opts, lambda r: r.status)
+def _reach_host(inverse: bool, opts: Options, chunk: int, ndims, model, z0, theta0, theta1):
+    """The callback of :func:`reach`: host arrays with leading batch axes (``vmap_method="expand_dims"``:
+    size 1 where an argument is not batched); ``ndims`` the dimensions of one point of each leaf."""
+    leading = lambda a, k: np.shape(a)[: np.ndim(a) - k]  # noqa: E731
+    points = jax.tree.leaves((z0, theta0, theta1))
+    shape = np.broadcast_shapes(*(leading(a, k) for a, k in zip(points, jax.tree.leaves(ndims[1:]), strict=True)))
+    args = jax.tree.map(
+        lambda a, k: np.broadcast_to(a, shape + np.shape(a)[np.ndim(a) - k :]), (z0, theta0, theta1), ndims[1:]
+    )
+    model = jax.tree.map(lambda a, k: np.reshape(a, np.shape(a)[np.ndim(a) - k :]), model, ndims[0])  # never batched
+    point = Point(_reach_point, (inverse,))
+    out = map_solves(point, args, shape, chunk, opts, lambda r: r.status, shared=(model,))
     return jax.tree.map(lambda a, s: np.asarray(a, s.dtype), out, _reached(np.shape(z0)[-1:]))
 
 
@@ -368,5 +379,6 @@ def reach(model: Model, inverse: bool, z0, theta0, theta1, opts: Options) -> Rea
     outside = _OUTSIDE.get()
     if outside is None:
         return continuation(model, inverse, z0, theta0, theta1, opts)
-    host = partial(_reach_host, model, inverse, *outside)
-    return jax.pure_callback(host, _reached(z0.shape), z0, theta0, theta1, vmap_method="broadcast_all")
+    args = (model, z0, theta0, theta1)
+    host = partial(_reach_host, inverse, *outside, jax.tree.map(jnp.ndim, args))
+    return jax.pure_callback(host, _reached(z0.shape), *args, vmap_method="expand_dims")

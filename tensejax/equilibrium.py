@@ -23,7 +23,7 @@ from .solution import Equilibrium, Status
 # --- implicit differentiation ---------------------------------------------------------------------
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+@partial(jax.custom_jvp, nondiff_argnums=(1,))
 def implicit(model: Model, inverse: bool, z, theta):
     """Return the root z of the KKT residual F(., theta) (Eq. 14; Eq. 16 too for the inverse problem)
     with derivatives from the implicit function theorem: dz = -J^{-1} (dF/dtheta) dtheta, J = dF/dz
@@ -31,17 +31,18 @@ def implicit(model: Model, inverse: bool, z, theta):
 
     ``z`` must already be a root; its own tangent is ignored. Forward and reverse mode both work
     (:func:`linear_solve` is transposable), and so do higher orders, since the rule re-enters itself.
-    No LAPACK call: the rule stays batchable and shardable.
+    No LAPACK call: the rule stays batchable and shardable. The model's data (a structure's arrays) carries
+    no derivative.
     """
     return z
 
 
 @implicit.defjvp
-def _implicit_jvp(model, inverse, primals, tangents):
-    z, theta = primals
+def _implicit_jvp(inverse, primals, tangents):
+    model, z, theta = primals
     z = implicit(model, inverse, z, theta)
     _, J = kkt_matrix(model, inverse, z, theta)
-    _, rhs = jax.jvp(partial(kkt_residual, model, inverse, z), (theta,), (tangents[1],))
+    _, rhs = jax.jvp(partial(kkt_residual, model, inverse, z), (theta,), (tangents[2],))
     return z, -linear_solve(J, rhs)
 
 
@@ -87,7 +88,7 @@ def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options, a
     _, params_t, loads_t = theta_t
     F, J = kkt_matrix(model, inverse, z, theta_t)
     n, m = model.n_q, model.n_constraints
-    eig = reduced_hessian_min_eig(J[:n, :n], J[n : n + m, :n])
+    eig = reduced_hessian_min_eig(J[:n, :n], J[n : n + m, :n], model.padded())
     # one stability test for the status and for ``stable``: the smallest eigenvalue at the point returned
     # (a saddle that the paper's criterion accepted, or a rounding-level disagreement with the pivots)
     not_min = (status == Status.CONVERGED) & ~(eig > 0)

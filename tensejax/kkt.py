@@ -30,7 +30,7 @@ def split_unknowns(model: Model, z, theta, inverse: bool):
     return z[:n], z[n : n + m], u
 
 
-@partial(jax.jit, static_argnums=(0, 1))  # traced once per program, not at each of its call sites
+@partial(jax.jit, static_argnums=1)  # traced once per program, not at each of its call sites
 def kkt_residual(model: Model, inverse: bool, z, theta):
     """F(z) = [d eta/dq ; phi] (Eq. 14), plus ``output - x`` (Eq. 16) for the inverse problem."""
     q, lam, u = split_unknowns(model, z, theta, inverse)
@@ -42,12 +42,17 @@ def kkt_residual(model: Model, inverse: bool, z, theta):
     return jnp.concatenate(parts)
 
 
-def reduced_hessian_min_eig(H, A):
+def reduced_hessian_min_eig(H, A, padded=None):
     """Smallest eigenvalue of Z^T H Z, Z an orthonormal basis of null(A); H = d2 eta/dq2, A = d phi/dq.
 
     Positive means a strict local minimum of U on the constraint manifold: the general form of
-    the paper's Sec. 4.8 test (Eqs. 45-47). Both blocks are read off the KKT matrix.
+    the paper's Sec. 4.8 test (Eqs. 45-47). Both blocks are read off the KKT matrix. ``padded``
+    (:meth:`~tensejax.model.Model.padded`) marks coordinates that only pad a model to its size: each is
+    decoupled, with curvature 1, and is given here a curvature above every eigenvalue of H (Gershgorin's
+    bound), so that the eigenvalue is the model's own whatever the padding.
     """
+    if padded is not None:
+        H = H + jnp.diag(padded * jnp.max(jnp.sum(jnp.abs(H), axis=1)))
     return smallest_eigenvalue(reduced_hessian(H, A))
 
 

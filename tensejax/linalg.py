@@ -1,16 +1,25 @@
-"""Small dense linear algebra for the solver, batchable: LU solves, a null-space basis, symmetric
+"""Dense linear algebra for the solver, batchable: LU solves, a null-space basis, symmetric
 eigenvalues and a definiteness test.
 
-Written with masks, static, loop-index or pivot-index slices and elementwise jnp ops over a static size, so that
+Written with masks, loop-index or pivot-index slices and elementwise jnp ops over a static size, so that
 vmap turns them into structure-of-arrays code along the batch axis: no LAPACK custom call (getrf,
 geqrf, syevd) enters a batched solve, where batched custom calls hop threads and were seen to hang
-the XLA CPU runtime (large vmapped chunks; any solve on two CPU devices).
+the XLA CPU runtime (large vmapped chunks; any solve on two CPU devices). Every loop over the rows or
+columns of a matrix is a rolled loop (:func:`_loop`): a program's size, and its compile time, do not grow
+with the size of the model.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+
+def _loop(n: int, body, init):
+    """``jax.lax.fori_loop(0, n, body, init)``, rolled (unrolled, the 3-PUPS's loops of 3 to 9 steps compile
+    slower for no faster code)."""
+    return jax.lax.fori_loop(0, n, body, init) if n else init
 
 
 def _eliminate(M, B):
@@ -89,11 +98,13 @@ def tangent_basis(A):
     """Orthonormal basis Z (n, n - m) of null(A), A (m, n) of full row rank: Householder reflections
     P_k turn A^T into [R; 0], and Z is the trailing n - m columns of P_1 ... P_m."""
     m, n = A.shape
-    V, Q = A.T, jnp.eye(n)
-    for k in range(m):
-        v = _reflector(V[:, k], k)
-        V = V - 2.0 * jnp.outer(v, v @ V)
-        Q = Q - 2.0 * jnp.outer(Q @ v, v)
+
+    def reflect(k, carry):
+        V, Q = carry
+        v = _reflector(jax.lax.dynamic_index_in_dim(V, k, axis=1, keepdims=False), k)
+        return V - 2.0 * jnp.outer(v, v @ V), Q - 2.0 * jnp.outer(Q @ v, v)
+
+    _, Q = _loop(m, reflect, (A.T, jnp.eye(n)))
     return Q[:, m:]
 
 
@@ -109,45 +120,53 @@ def _sqrt0(x):
     return jnp.where(x > 0, jnp.sqrt(jnp.where(x > 0, x, 1.0)), 0.0)
 
 
-def jacobi_eigh(S, vectors: bool = False, sweeps: int = 8):
+def jacobi_eigh(S, vectors: bool = False, max_sweeps: int = 16):
     """Eigenvalues (ascending) of the symmetric S by cyclic Jacobi rotations (Numerical Recipes'
-    update formulas), ``sweeps`` rolled sweeps over every pair; convergence is quadratic (a 6 x 6
-    reaches rounding level in 5 or 6). With ``vectors``, also the orthonormal eigenvectors (columns,
-    in the same order). Every entry is held as a separate scalar, so that under vmap each rotation is
-    elementwise arithmetic on batch vectors; and no LAPACK custom call enters a batched program (a
-    syevd after the continuation loop wedged two-device CPU runs)."""
+    update formulas: the rotated rows and columns, then the pivot entries set exactly), sweeps over every
+    pair until the off-diagonal part is at rounding level (its squares below 1e-32 of the whole; at most
+    ``max_sweeps``); convergence is quadratic (a 6 x 6 reaches rounding level in 5 or 6). With ``vectors``,
+    also the orthonormal eigenvectors (columns, in the same order). Each rotation updates two rows and two
+    columns, indexed by the pair (one rolled loop step), so that under vmap it is elementwise arithmetic on
+    batch vectors; and no LAPACK custom call enters a batched program (a syevd after the continuation loop
+    wedged two-device CPU runs)."""
     n = S.shape[0]
-    pairs = [(i, j) for i in range(n) for j in range(i, n)]
-    cells = [(i, j) for i in range(n) for j in range(n)] if vectors else []
+    pairs = jnp.asarray(np.array([(p, q) for p in range(n) for q in range(p + 1, n)], dtype=np.int32).reshape(-1, 2))
 
-    def sweep(_, carry):
-        a = dict(zip(pairs, carry[0], strict=True))
-        v = dict(zip(cells, carry[1], strict=True))
-        get = lambda i, j: a[(min(i, j), max(i, j))]  # noqa: E731
-        for p in range(n):
-            for q in range(p + 1, n):
-                d, apq = a[(q, q)] - a[(p, p)], a[(p, q)]
-                # t = tan of the angle that zeroes a_pq, the smaller root (|angle| <= pi/4)
-                den = jnp.abs(d) + _sqrt0(d * d + 4.0 * apq * apq)
-                t = jnp.where(den > 0, 2.0 * apq * jnp.where(d >= 0, 1.0, -1.0) / jnp.where(den > 0, den, 1.0), 0.0)
-                c = 1.0 / jnp.sqrt(1.0 + t * t)
-                s = t * c
-                for k in range(n):
-                    if k not in (p, q):
-                        akp, akq = get(k, p), get(k, q)
-                        a[(min(k, p), max(k, p))] = c * akp - s * akq
-                        a[(min(k, q), max(k, q))] = s * akp + c * akq
-                    if vectors:
-                        vkp, vkq = v[(k, p)], v[(k, q)]
-                        v[(k, p)], v[(k, q)] = c * vkp - s * vkq, s * vkp + c * vkq
-                a[(p, p)], a[(q, q)], a[(p, q)] = a[(p, p)] - t * apq, a[(q, q)] + t * apq, jnp.zeros_like(apq)
-        return jnp.stack([a[ij] for ij in pairs]), jnp.stack([v[ij] for ij in cells]) if vectors else carry[1]
+    def rotate(i, carry):
+        A, V = carry
+        p, q = pairs[i, 0], pairs[i, 1]
+        app, aqq, apq = A[p, p], A[q, q], A[p, q]
+        d = aqq - app
+        # t = tan of the angle that zeroes a_pq, the smaller root (|angle| <= pi/4)
+        den = jnp.abs(d) + _sqrt0(d * d + 4.0 * apq * apq)
+        t = jnp.where(den > 0, 2.0 * apq * jnp.where(d >= 0, 1.0, -1.0) / jnp.where(den > 0, den, 1.0), 0.0)
+        c = 1.0 / jnp.sqrt(1.0 + t * t)
+        s = t * c
 
-    start = (jnp.stack([S[ij] for ij in pairs]), jnp.eye(n).reshape(-1) if vectors else jnp.zeros(0))
-    flat, vflat = jax.lax.fori_loop(0, sweeps, sweep, start)
-    w = jnp.stack([flat[pairs.index((i, i))] for i in range(n)])
+        def turn(M, axis):  # columns (axis 1) or rows (axis 0) p and q rotated
+            at = lambda k: jax.lax.dynamic_index_in_dim(M, k, axis=axis, keepdims=False)  # noqa: E731
+            mp, mq = at(p), at(q)
+            put = lambda M, k, v: jax.lax.dynamic_update_index_in_dim(M, v, k, axis=axis)  # noqa: E731
+            return put(put(M, p, c * mp - s * mq), q, s * mp + c * mq)
+
+        A = turn(turn(A, 1), 0)
+        A = A.at[p, p].set(app - t * apq).at[q, q].set(aqq + t * apq).at[p, q].set(0.0).at[q, p].set(0.0)
+        return A, turn(V, 1) if vectors else V
+
+    def sweep(carry):
+        A, V, k = carry
+        A, V = _loop(len(pairs), rotate, (A, V))
+        return A, V, k + 1
+
+    def going(carry):
+        A, _, k = carry
+        off = A - jnp.diag(jnp.diagonal(A))
+        return (k < max_sweeps) & (jnp.sum(off * off) > 1e-32 * jnp.sum(A * A))
+
+    A, V, _ = jax.lax.while_loop(going, sweep, (S, jnp.eye(n) if vectors else jnp.zeros((n, 0)), 0))
+    w = jnp.diagonal(A)
     order = jnp.argsort(w)
-    return (w[order], vflat.reshape(n, n)[:, order]) if vectors else w[order]
+    return (w[order], V[:, order]) if vectors else w[order]
 
 
 @jax.custom_jvp
@@ -169,10 +188,13 @@ def _eigh_jvp(primals, tangents):
 def _tridiagonal(S):
     """The diagonal a and the off-diagonal b of T = P^T S P (S symmetric n x n, P orthogonal): n - 2
     Householder reflections, each applied from both sides; the eigenvalues are unchanged."""
-    for k in range(S.shape[0] - 2):
-        v = _reflector(S[:, k], k + 1)
+
+    def reflect(k, S):
+        v = _reflector(jax.lax.dynamic_index_in_dim(S, k, axis=1, keepdims=False), k + 1)
         S = S - 2.0 * jnp.outer(v, v @ S)
-        S = S - 2.0 * jnp.outer(S @ v, v)
+        return S - 2.0 * jnp.outer(S @ v, v)
+
+    S = _loop(max(S.shape[0] - 2, 0), reflect, S)
     return jnp.diagonal(S), jnp.diagonal(S, offset=1)
 
 
@@ -194,10 +216,13 @@ def _bisect_smallest(S):
     def step(_, bracket):
         lo, hi = bracket
         s = 0.5 * (lo + hi)
-        d, below = a[0] - s, a[0] - s > 0
-        for i in range(1, a.shape[0]):
-            d = a[i] - s - b2[i - 1] / jnp.where(d != 0, d, 1.0)
-            below = below & (d > 0)
+
+        def pivot(i, c):
+            d, below = c
+            d = a[i + 1] - s - b2[i] / jnp.where(d != 0, d, 1.0)
+            return d, below & (d > 0)
+
+        _, below = _loop(a.shape[0] - 1, pivot, (a[0] - s, a[0] - s > 0))
         return jnp.where(below, s, lo), jnp.where(below, hi, s)
 
     lo, hi = jax.lax.fori_loop(0, BISECTIONS, step, (jnp.min(a - r), jnp.min(a)))
@@ -243,14 +268,18 @@ def _smallest_eigenvalue_jvp(primals, tangents):
 
 
 def symmetric_pivots(S):
-    """The pivots d_k of the symmetric elimination of S (an unpivoted LDL^T, n static steps): all positive
+    """The pivots d_k of the symmetric elimination of S (an unpivoted LDL^T, n steps): all positive
     exactly when S is positive definite (Sylvester's criterion), and their product is det S."""
-    pivots = []
-    for k in range(S.shape[0]):
+    n = S.shape[0]
+    rows = jnp.arange(n)
+
+    def eliminate(k, carry):
+        S, pivots = carry
         d = S[k, k]
-        pivots.append(d)
-        S = S.at[k + 1 :, k + 1 :].add(-jnp.outer(S[k + 1 :, k], S[k, k + 1 :]) / d)
-    return jnp.stack(pivots)
+        col = jnp.where(rows > k, jax.lax.dynamic_index_in_dim(S, k, axis=1, keepdims=False), 0.0)
+        return S - jnp.outer(col, col) / d, pivots.at[k].set(d)
+
+    return _loop(n, eliminate, (S, jnp.zeros(n)))[1]
 
 
 def positive_definite(S):

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import hashlib
 import json
 from typing import NamedTuple
 
@@ -37,8 +36,10 @@ from .stiffness import node_response
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Tensegrity:
-    """A structure ready for analysis: its layout, its engine model and the reference equilibrium
-    ``z_ref`` at the described inputs, parameters and loads (``status`` says whether it was found)."""
+    """A structure ready for analysis: its layout in its size bucket (:class:`~tensejax.mechanisms.nodal.Bucket`),
+    its engine model (the bucket's kind and the structure's arrays, the reference equilibrium among them) and
+    the reference equilibrium ``z_ref = (q, lambda)`` at the described inputs, parameters and loads, in the
+    structure's own coordinates and constraints (``status`` says whether it was found)."""
 
     structure: description.Structure
     layout: nodal.Layout
@@ -50,19 +51,20 @@ class Tensegrity:
     status: int
     residual: float
 
-    @functools.cached_property
-    def cache_name(self) -> str:
-        """What the programs of its solves depend on, the same in every process (:func:`tensejax.cache.describe`):
-        a digest of the description and of the reference equilibrium, inputs, parameters and loads that the
-        model's functions hold."""
-        digest = hashlib.sha256(json.dumps(self.structure.to_dict()).encode())
-        for a in jax.tree.leaves((self.z_ref, self.inputs, self.params, self.loads)):
-            digest.update(np.asarray(a).tobytes())
-        return digest.hexdigest()
+    @property
+    def bucket(self) -> nodal.Bucket:
+        return self.layout.bucket
+
+    @property
+    def nodes_ref(self) -> np.ndarray:
+        """The node positions (N, 3) of the reference equilibrium."""
+        d = self.model.data
+        return np.asarray(nodal.positions(d, d.q_ref))[: len(self.structure.node_names)]
 
     @property
     def x_ref(self) -> jax.Array:
-        return self.model.output(self.z_ref[: self.model.n_q], self.inputs, self.params)
+        d = self.model.data
+        return nodal.output(d, d.q_ref, self.inputs, d.params_ref)
 
 
 class StructureEquilibrium(NamedTuple):
@@ -86,44 +88,49 @@ class StructureEquilibrium(NamedTuple):
     equilibrium: Equilibrium
 
 
-def _scales(s: description.Structure) -> tuple[float, float]:
+def _scales(s: description.Structure) -> np.ndarray:
+    """The mean member length and the mean spring stiffness: the scales of the relaxation's tolerances."""
     lengths = [np.linalg.norm(s.positions[m.j] - s.positions[m.i]) for m in s.members]
     k = [m.stiffness for m in s.members if m.type == "spring" and not isinstance(m.stiffness, str)]
-    return float(np.mean(lengths)), float(np.mean(k)) if k else 1.0
+    return np.array([np.mean(lengths), np.mean(k) if k else 1.0])
 
 
-@jit(static_argnames=("model", "ell", "k"))
-def _relax(model, q0, u, params, loads, ell, k, values):
-    # the options as data (option_values): one program for a structure whatever its options
-    return relax(model, q0, u, params, loads, ell=ell, k=k, opts=from_values(values))
+@jit
+def _relax(model, q0, u, params, loads, scales, values):
+    # the structure, its scales and the options as data: one program for every structure of a bucket
+    return relax(model, q0, u, params, loads, ell=scales[0], k=scales[1], opts=from_values(values))
 
 
-def prepare(s, *, options: Options | None = None) -> Tensegrity:
+def prepare(s, *, options: Options | None = None, bucket=None) -> Tensegrity:
     """Build the nodal model of ``s`` (a :class:`~tensejax.structure.Structure`, a description dict
-    or a path to a JSON file) and find its reference equilibrium from the drawing. An equal description
-    with equal options gives the same prepared structure (the last eight are kept), so that the
-    programs compiled for it serve every later analysis of it in the process."""
+    or a path to a JSON file) and find its reference equilibrium from the drawing. ``bucket``: the sizes
+    to pad it to (a :class:`~tensejax.mechanisms.nodal.Bucket`; default the smallest that holds it,
+    :func:`~tensejax.mechanisms.nodal.bucket_of`): every structure of a bucket shares its compiled programs.
+    An equal description with equal options gives the same prepared structure (the last eight are kept)."""
     if not isinstance(s, description.Structure):
         s = description.from_dict(s) if isinstance(s, dict) else description.load(s)
-    return _prepared(json.dumps(s.to_dict()), options or Options())
+    return _prepared(json.dumps(s.to_dict()), options or Options(), None if bucket is None else tuple(bucket))
 
 
 @functools.lru_cache(maxsize=8)
-def _prepared(text: str, opts: Options) -> Tensegrity:
+def _prepared(text: str, opts: Options, bucket) -> Tensegrity:
     s = description.from_dict(json.loads(text))
-    lay = nodal.layout(s)
+    lay = nodal.layout(s, bucket)
     params, loads, u = nodal.params_of(s), jnp.asarray(s.loads, dtype=float), nodal.inputs_of(s)
-    ell, k = _scales(s)
-    r = _relax(nodal.model(lay), jnp.zeros(lay.n_q), u, params, loads, ell, k, option_values(opts))
-    q_ref = r.z[: lay.n_q]
+    n, P = lay.bucket.coordinates, lay.pinned
+    r = _relax(
+        nodal.model(lay), np.zeros(n), u, lay.pad_params(params), lay.pad_loads(loads),
+        _scales(s), option_values(opts),
+    )  # fmt: skip
+    z = np.asarray(r.z)
     return Tensegrity(
         structure=s,
         layout=lay,
-        model=nodal.model(lay, q_ref, u, params, loads),
+        model=nodal.model(lay, q_ref=z[:n]),
         params=params,
         loads=loads,
         inputs=u,
-        z_ref=r.z,
+        z_ref=jnp.asarray(np.concatenate([z[lay.coordinates], z[n + P :]])),
         status=int(r.status),
         residual=float(r.residual),
     )
@@ -179,33 +186,32 @@ def broadcast(t: Tensegrity, u, params, loads):
     return broadcast_to(u, shape + u.shape[-1:]), params, broadcast_to(loads, shape + loads.shape[-2:]), shape
 
 
-def _members(t: Tensegrity, e: Equilibrium, params) -> tuple[jax.Array, jax.Array]:
-    """Every member's length and force at the equilibrium e."""
-    return nodal.member_lengths(t.layout, e.nodes), nodal.member_forces(t.layout, e.q, e.lam, e.rho, params)
-
-
-def _point(t: Tensegrity, inverse, target, p, f, u0, q0, values):
-    """One point: the equilibrium and every member's length and force; the direct problem starts from
-    the equilibrium q0 of the reference problem at inputs u0 (:func:`starts`)."""
-    opts = from_values(values)
+def _point(inverse, model, target, p, f, u0, q0, values):
+    """One point: the equilibrium and every member's length and force (padded to the bucket); the direct
+    problem starts from the equilibrium q0 of the reference problem at inputs u0 (:func:`starts`), the
+    inverse one from the reference's output."""
+    opts, d = from_values(values), model.data
     if inverse:
-        e = solve_inverse(t.model, target, p, f, opts, x_start=t.x_ref)
+        e = solve_inverse(model, target, p, f, opts, x_start=nodal.output(d, d.q_ref, d.u_ref, d.params_ref))
     else:
-        e = solve_direct(t.model, target, p, f, opts, u_start=u0, q_start=q0)
+        e = solve_direct(model, target, p, f, opts, u_start=u0, q_start=q0)
     p = detached_unless(jnp.isfinite(e.residual), p)  # nothing found: no derivative either
-    return e, _members(t, e, p)
+    return e, (nodal.member_lengths(d, e.nodes), nodal.member_forces(d, e.q, e.lam, e.rho, p))
 
 
 def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, start=None):
+    """The structure's solves at ``target`` (inputs, or outputs with ``inverse``) under the user's params and
+    node loads, in the model's padded form (:func:`_result` reads them)."""
     shape = target.shape[:-1]
     u0, q0 = _reference_starts(t, shape) if start is None else start
-    args = (target, params, loads, u0, q0)
-    return map_solves(Point(_point, (t, inverse)), args, shape, chunk, opts, lambda out: out[0].status)
+    args = (target, t.layout.pad_params(params), t.layout.pad_loads(loads), u0, q0)
+    point = Point(_point, (inverse,))
+    return map_solves(point, args, shape, chunk, opts, lambda out: out[0].status, shared=(t.model,))
 
 
 def _reference_starts(t: Tensegrity, shape):
-    n = t.model.n_q
-    return broadcast_to(t.inputs, shape + t.inputs.shape), broadcast_to(t.z_ref[:n], shape + (n,))
+    q = t.model.data.q_ref
+    return broadcast_to(t.inputs, shape + t.inputs.shape), broadcast_to(q, shape + q.shape)
 
 
 ANCHOR_SPACING = 0.0625
@@ -249,25 +255,27 @@ def starts(t: Tensegrity, u, opts: Options, chunk: int = DEFAULT_CHUNK, spacing:
     e, _ = _batched(t, on_device, *broadcast(t, on_device, None, t.loads)[1:3], opts, chunk, False)
     found = (np.asarray(e.status) == Status.CONVERGED)[:, None]
     table_u = np.broadcast_to(ref, nodes.shape).copy()
-    table_q = np.broadcast_to(np.asarray(t.z_ref[: t.model.n_q]), (len(nodes), t.model.n_q)).copy()
+    table_q = np.broadcast_to(t.model.data.q_ref, (len(nodes), t.model.n_q)).copy()
     table_u[far] = np.where(found, at, ref)
     table_q[far] = np.where(found, np.asarray(e.q), table_q[far])
     which = which.reshape(-1)
     return jax.device_put((table_u[which].reshape(u0.shape), table_q[which].reshape(q0.shape)))
 
 
-def _response(t: Tensegrity, nodes, q, lam, u, p, f, ok):
-    """The compliance of ``nodes`` (a tuple of node indices; 3n x 3n, :func:`tensejax.stiffness.node_response`)
-    at one equilibrium (q, lam); NaN (and no derivative) unless ``ok``."""
-    node_map = lambda q, u: nodal.positions(t.layout, q)[np.asarray(nodes)].reshape(-1)  # noqa: E731
-    return jnp.where(ok, node_response(t.model, node_map, q, lam, u, *detached_unless(ok, (p, f))), jnp.nan)
+def _response(model, nodes, q, lam, u, p, f, ok):
+    """The compliance of ``nodes`` (node indices; 3n x 3n, :func:`tensejax.stiffness.node_response`) at one
+    equilibrium (q, lam); NaN (and no derivative) unless ``ok``."""
+    node_map = lambda q, u: nodal.positions(model.data, q)[nodes].reshape(-1)  # noqa: E731
+    return jnp.where(ok, node_response(model, node_map, q, lam, u, *detached_unless(ok, (p, f))), jnp.nan)
 
 
-def _result(e: Equilibrium, members) -> StructureEquilibrium:
+def _result(t: Tensegrity, e: Equilibrium, members) -> StructureEquilibrium:
+    """The structure's own entries of a padded solve's equilibrium ``e`` and member lengths and forces."""
+    e, m = t.layout.unpad(e), len(t.structure.members)
     return StructureEquilibrium(
         nodes=e.nodes,
-        member_length=members[0],
-        member_force=members[1],
+        member_length=members[0][..., :m],
+        member_force=members[1][..., :m],
         output=e.x,
         inputs=e.rho,
         residual=e.residual,
@@ -311,7 +319,7 @@ def solve(
     u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
     opts = solver_options(options, criterion=criterion, tol=tol)
     e, members = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk, anchor_spacing))
-    return finish(_result(e, members), throw)
+    return finish(_result(t, e, members), throw)
 
 
 def inverse(
@@ -340,7 +348,7 @@ def inverse(
         raise ValueError(f"x must have shape (..., 3), got {x.shape}")
     x, params, loads, _ = broadcast(t, x, params, node_loads(t, loads))
     e, members = _batched(t, x, params, loads, solver_options(options, criterion=criterion, tol=tol), chunk, True)
-    return finish(_result(e, members), throw)
+    return finish(_result(t, e, members), throw)
 
 
 class NodeCompliance(NamedTuple):
@@ -370,37 +378,34 @@ def compliance(
     direction d at node i is 1 / (d^T C_ii d)."""
     require_reference(t)
     names = [nodes] if isinstance(nodes, str) else list(nodes)
-    index = tuple(t.structure.node(n) for n in names)
+    index = np.array([t.structure.node(n) for n in names], dtype=np.int32)
     u, params, loads, shape = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
     # the structure's solve program, then one small program for the response (none of the continuation)
     opts = solver_options(options)
     e, members = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk))
-    args = (e.q, e.lam, e.rho, params, loads, e.status == Status.CONVERGED)
-    c = map_points(Point(_response, (t, index)), args, shape, chunk)
+    padded = (t.layout.pad_params(params), t.layout.pad_loads(loads))
+    args = (e.q, e.lam, e.rho, *padded, e.status == Status.CONVERGED)
+    c = map_points(Point(_response), args, shape, chunk, shared=(t.model, index))
     blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)
-    return NodeCompliance(c, blocks, e.status, _result(e, members))
+    return NodeCompliance(c, blocks, e.status, _result(t, e, members))
 
 
-def _relaxed(t: Tensegrity, opts, q0):
-    """One drawing (q0, the displacement from the described one) relaxed to an equilibrium."""
-    ell, k = _scales(t.structure)
-    n, u, p = t.model.n_q, t.inputs, t.params
-    r = relax(t.model, q0, u, p, t.loads, ell=ell, k=k, opts=opts)
+def _relaxed(opts, model, scales, q0):
+    """One drawing (q0, the displacement from the described one) relaxed to an equilibrium: the padded
+    equilibrium, its member lengths and forces, its smallest reduced-Hessian eigenvalue."""
+    d = model.data
+    n, u, p = model.n_q, d.u_ref, d.params_ref
+    r = relax(model, q0, u, p, d.loads_ref, ell=scales[0], k=scales[1], opts=opts)
     q, lam = r.z[:n], r.z[n:]
-    x = nodal.positions(t.layout, q)
-    J = jax.jacfwd(kkt_residual, argnums=2)(t.model, False, r.z, (u, p, t.loads))
-    return StructureEquilibrium(
-        nodes=x,
-        member_length=nodal.member_lengths(t.layout, x),
-        member_force=nodal.member_forces(t.layout, q, lam, u, p),
-        output=t.model.output(q, u, p),
-        inputs=u,
-        residual=r.residual,
-        min_reduced_hessian_eig=reduced_hessian_min_eig(J[:n, :n], J[n:, :n]),
-        stable=r.status == Status.CONVERGED,
-        status=r.status,
-        load_factor=jnp.ones(()),
-        equilibrium=None,
+    x = nodal.positions(d, q)
+    J = jax.jacfwd(kkt_residual, argnums=2)(model, False, r.z, (u, p, d.loads_ref))
+    return (
+        r,
+        x,
+        nodal.member_lengths(d, x),
+        nodal.member_forces(d, q, lam, u, p),
+        model.output(q, u, p),
+        (reduced_hessian_min_eig(J[:n, :n], J[n:, :n], d.padded)),
     )
 
 
@@ -409,10 +414,24 @@ def from_drawings(t: Tensegrity, positions, *, options: Options | None = None) -
     (..., N, 3) are projected onto each node's support (a fixed node stays, a line or plane node moves
     along it) and relaxed (:func:`tensejax.relax.relax`) at the described inputs, parameters and
     loads. Where no equilibrium is near, the status says so (``equilibrium`` is None here)."""
+    s = t.structure
     x = jnp.asarray(positions, dtype=float)
-    if x.shape[-2:] != t.structure.positions.shape:
-        raise ValueError(f"positions must have shape (..., {len(t.structure.node_names)}, 3), got {x.shape}")
-    d = (x - t.structure.positions).reshape(x.shape[:-2] + (-1,))
-    # the columns of T are orthonormal: d T is the projection onto the free directions
-    q0 = d @ t.layout.T
-    return map_points(Point(_relaxed, (t, options or Options())), (q0,), q0.shape[:-1])
+    if x.shape[-2:] != s.positions.shape:
+        raise ValueError(f"positions must have shape (..., {len(s.node_names)}, 3), got {x.shape}")
+    q0 = nodal.project(t.model.data, np.asarray(x - s.positions))
+    point = Point(_relaxed, (options or Options(),))
+    r, nodes, lengths, forces, out, eig = map_points(point, (q0,), q0.shape[:-1], shared=(t.model, _scales(s)))
+    m = len(s.members)
+    return StructureEquilibrium(
+        nodes=nodes[..., : len(s.node_names), :],
+        member_length=lengths[..., :m],
+        member_force=forces[..., :m],
+        output=out,
+        inputs=jnp.broadcast_to(t.inputs, q0.shape[:-1] + t.inputs.shape),
+        residual=r.residual,
+        min_reduced_hessian_eig=eig,
+        stable=r.status == Status.CONVERGED,
+        status=r.status,
+        load_factor=jnp.ones(q0.shape[:-1]),
+        equilibrium=None,
+    )

@@ -40,15 +40,17 @@ from .statics import solve
 
 
 def cholesky(S: jax.Array) -> jax.Array:
-    """Lower-triangular L with L L^T = S for a small symmetric positive definite S, entry by entry (a
-    NaN on the diagonal when S is not positive definite)."""
+    """Lower-triangular L with L L^T = S for a symmetric positive definite S, column by column (one rolled
+    loop step each; a NaN on the diagonal when S is not positive definite)."""
     n = S.shape[0]
-    L = [[jnp.zeros(())] * n for _ in range(n)]
-    for j in range(n):
-        L[j][j] = jnp.sqrt(S[j, j] - sum(L[j][k] ** 2 for k in range(j)))
-        for i in range(j + 1, n):
-            L[i][j] = (S[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
-    return jnp.stack([jnp.stack(row) for row in L])
+    rows = jnp.arange(n)
+
+    def column(j, L):
+        Lj = jax.lax.dynamic_index_in_dim(L, j, axis=0, keepdims=False)  # row j: its columns < j are final
+        r = jax.lax.dynamic_index_in_dim(S, j, axis=1, keepdims=False) - L @ Lj
+        return jax.lax.dynamic_update_index_in_dim(L, jnp.where(rows >= j, r / jnp.sqrt(r[j]), 0.0), j, axis=1)
+
+    return jax.lax.fori_loop(0, n, column, jnp.zeros_like(S))
 
 
 def generalised_eigh(H: jax.Array, M: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -70,13 +72,21 @@ def natural_modes(model: Model, mass, q, lam, u, params, loads) -> tuple[jax.Arr
     """omega^2 (k,) ascending and the mode shapes (k, n_q) in q about the equilibrium (q, lam) at inputs
     u, k = n_q - n_constraints: Z^T H Z v = omega^2 Z^T M Z v with H = d2 eta/dq2 (Eq. 13), Z
     (:func:`tangent_basis`) of null(d phi/dq), M = ``mass(q, u, params)``. Each mode Z v is normalised
-    to unit modal mass (v^T Z^T M Z v = 1), its largest component positive. One point; vmap it."""
+    to unit modal mass (v^T Z^T M Z v = 1), its largest component positive. One point; vmap it. A padded
+    model's (:meth:`~tensejax.model.Model.padded`) padding coordinates are modes of their own, each on one
+    padding coordinate: they come last, with omega^2 = inf."""
     H = jax.hessian(lagrangian, argnums=1)(model, q, lam, u, params, loads)
     Z = tangent_basis(jax.jacfwd(model.constraints)(q, u, params))
     w2, V = generalised_eigh(Z.T @ H @ Z, Z.T @ mass(q, u, params) @ Z)
     shapes = (Z @ V).T
     sign = jnp.sign(jnp.take_along_axis(shapes, jnp.argmax(jnp.abs(shapes), axis=1)[:, None], axis=1))
-    return w2, shapes * sign
+    shapes = shapes * sign
+    padded = model.padded()
+    if padded is None:
+        return w2, shapes
+    w2 = jnp.where(jnp.abs(shapes) @ padded > 0.5, jnp.inf, w2)
+    order = jnp.argsort(w2)
+    return w2[order], shapes[order]
 
 
 # --- the 3-PUPS mass model -------------------------------------------------------------------------

@@ -75,11 +75,11 @@ def test_a_program_with_a_lapack_call_runs_its_chunks_one_at_a_time(monkeypatch)
     a, b = rng.normal(size=(3, 8, 2, 2)) + 3 * np.eye(2), rng.normal(size=(3, 8, 2))
     point = batch.Point(_lapack_solve)
     assert "custom_call @lapack" in jax.jit(jax.vmap(_lapack_solve)).lower(a[0], b[0]).as_text()
-    assert batch._compiled(point, (a[0], b[0]), 8, one)[1] == 1
+    assert batch._compiled(point, (), (a[0], b[0]), 8, one)[1] == 1
     x = batch.map_points(point, (a, b), (3, 8), chunk=8)  # three chunks
     np.testing.assert_allclose(np.asarray(x), np.linalg.solve(a, b[..., None])[..., 0], rtol=1e-12)
     L = np.sqrt(2) / 2
-    assert batch._compiled(batch.Point(closed.direct, ()), (RHO[:8], np.full(8, L)), 8, one)[1] == 3
+    assert batch._compiled(batch.Point(closed.direct, ()), (), (RHO[:8], np.full(8, L)), 8, one)[1] == 3
 
 
 @pytest.mark.parametrize("runners", [1, 2, 3])

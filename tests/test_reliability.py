@@ -339,25 +339,48 @@ def test_describe_names_only_what_another_process_finds_again():
     )
     point = "tensejax.batch.Point(tensejax.statics.direct_point, builtins.tuple())"
     assert cache.describe(Point(direct_point)) == point
-    assert cache.describe(MODEL) == cache.describe(MODEL) and "tensejax.mechanisms.pups3.energy" in cache.describe(
-        MODEL
-    )
+    kind = cache.describe(MODEL.kind)
+    assert kind == cache.describe(MODEL.kind) and "tensejax.mechanisms.pups3.energy" in kind
     closure = (lambda k: lambda x: k * x)(2.0)
     assert cache.describe(closure) is None and cache.describe((1, lambda x: x)) is None
     assert cache.describe(np.ones(2)) is None and cache.describe(tj.Options()) is not None
     assert cache.describe(tj.Options(tol=1e-9)) != cache.describe(tj.Options())
 
 
-def test_a_prepared_structure_has_the_same_name_in_another_process():
-    """The name of a structure's exported programs (cache.describe: Tensegrity.cache_name) is its own,
-    and a fresh interpreter that prepares the same description finds the same one."""
-    from tensejax import cache, tensegrity
-
-    code = "from tensejax import tensegrity; print(tensegrity.prepare('kenner3').cache_name)"
-    other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
-    kenner, snelson = tensegrity.prepare("kenner3"), tensegrity.prepare("snelson_x")
-    assert kenner.cache_name == other.stdout.strip() != snelson.cache_name
-    assert cache.describe((kenner, False)) != cache.describe((kenner, True))
+def test_a_structure_finds_the_programs_of_another_of_its_bucket_in_another_process(tmp_path):
+    """A structure is data: a fresh interpreter that prepares and solves a structure of a bucket another process
+    has already solved in (here the Kenner 4-prism, then the same prism with other rest lengths and drawn
+    elsewhere) finds every program in the persistent cache (every one written there, however short its
+    compile: no cache miss) and traces no solver again (no new exported program)."""
+    code = """
+import json, sys, jax
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+from tensejax import structure, tensegrity
+d = structure.load("kenner4").to_dict()
+for m in d["members"]:
+    if m["type"] == "spring":
+        m["rest_length"] *= float(sys.argv[1])
+d["nodes"] = {k: [1.1 * v for v in p] for k, p in d["nodes"].items()}
+events = []
+jax.monitoring.register_event_listener(lambda name, **_: events.append(name))
+t = tensegrity.prepare(d)
+e = tensegrity.solve(t, loads={"T1": [0.0, 0.0, -0.1]})
+print(json.dumps({"bucket": list(t.bucket), "status": int(e.status),
+                  "misses": events.count("/jax/compilation_cache/cache_misses"),
+                  "hits": events.count("/jax/compilation_cache/cache_hits")}))
+"""
+    env = {**os.environ, "TENSEJAX_CACHE_DIR": str(tmp_path), "JAX_COMPILATION_CACHE_DIR": str(tmp_path)}
+    run = lambda scale: json.loads(  # noqa: E731
+        subprocess.run(
+            [sys.executable, "-c", code, str(scale)], capture_output=True, text=True, timeout=600, check=True, env=env
+        ).stdout
+    )
+    first = run(1.0)
+    programs = sorted(p.name for p in (tmp_path / "programs").iterdir())
+    second = run(0.8)
+    assert first["bucket"] == second["bucket"] and first["status"] == second["status"] == tj.Status.CONVERGED
+    assert first["misses"] > 0 and second["misses"] == 0 and second["hits"] >= first["misses"]
+    assert sorted(p.name for p in (tmp_path / "programs").iterdir()) == programs
 
 
 # --- several devices ------------------------------------------------------------------------------

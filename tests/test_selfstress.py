@@ -96,17 +96,22 @@ def test_matrix_is_jacobian_of_squared_lengths():
     """A^T = d(l^2 / 2)/du, u the free coordinates of the nodal model (line supports here), by central
     differences (exact for a quadratic): the sign convention (x_i - x_j at node i) and the support bases."""
     s = load(EXAMPLES / "pups3.json")
-    lay = nodal.layout(s)
+    bases = [nodal.support_basis(kind, d) for kind, d in s.supports]
+    T = np.zeros((3 * len(bases), sum(b.shape[1] for b in bases)))  # x = p + T u
+    col = 0
+    for k, b in enumerate(bases):
+        T[3 * k : 3 * k + 3, col : col + b.shape[1]] = b
+        col += b.shape[1]
     ends = np.array([[m.i, m.j] for m in s.members])
 
     def half_squares(u):
-        x = s.positions + (lay.T @ u).reshape(-1, 3)
+        x = s.positions + (T @ u).reshape(-1, 3)
         return 0.5 * np.sum((x[ends[:, 1]] - x[ends[:, 0]]) ** 2, axis=1)
 
-    u = np.random.default_rng(0).normal(size=lay.n_q) * 0.1
-    jac = np.stack([(half_squares(u + e) - half_squares(u - e)) / 2 for e in np.eye(lay.n_q)], axis=1)
-    r = selfstress(s, s.positions + (lay.T @ u).reshape(-1, 3))
-    assert r.matrix.shape == (lay.n_q, len(s.members)) == (15, 15)
+    u = np.random.default_rng(0).normal(size=T.shape[1]) * 0.1
+    jac = np.stack([(half_squares(u + e) - half_squares(u - e)) / 2 for e in np.eye(T.shape[1])], axis=1)
+    r = selfstress(s, s.positions + (T @ u).reshape(-1, 3))
+    assert r.matrix.shape == (T.shape[1], len(s.members)) == (15, 15)
     np.testing.assert_allclose(r.matrix, jac.T, atol=1e-12)
 
 
@@ -196,11 +201,11 @@ def test_kenner_examples_reach_kenner_twist(n):
     ~10 s of compile); there the equilibrium's force densities are the structure's one self-stress."""
     t = tensegrity.prepare(EXAMPLES / f"kenner{n}.json")
     assert t.status == Status.CONVERGED
-    q = t.z_ref[: t.layout.n_q]
-    x = np.asarray(nodal.positions(t.layout, q))
+    e = tensegrity.solve(t)  # at the described inputs: the reference equilibrium
+    x = np.asarray(e.nodes)
+    np.testing.assert_allclose(x, t.nodes_ref, atol=1e-12)
     np.testing.assert_allclose(_twist(x, n), math.pi / 2 + math.pi / n, atol=1e-8)
-    force = np.asarray(nodal.member_forces(t.layout, q, t.z_ref[t.layout.n_q :], t.inputs, t.params))
-    density = force / np.asarray(nodal.member_lengths(t.layout, x))
+    density = np.asarray(e.member_force) / np.asarray(e.member_length)
     r = selfstress(t, x)  # a Tensegrity: its structure
     assert (r.self_stress_states, r.mechanisms) == (1, 1)
     np.testing.assert_allclose(r.states[0], density / np.max(np.abs(density)), atol=1e-8)
@@ -221,11 +226,10 @@ def test_snelson_x_example():
     d["inputs"]["ell"] = a = 1.2
     t = tensegrity.prepare(d)
     assert t.status == Status.CONVERGED
-    q = t.z_ref[: t.layout.n_q]
-    x = nodal.positions(t.layout, q)
+    e = tensegrity.solve(t)
     side = math.sqrt(a**2 + 2) / 2
     tension = side - 0.5
-    np.testing.assert_allclose(nodal.member_lengths(t.layout, x)[2:], side, atol=1e-9)
-    force = nodal.member_forces(t.layout, q, t.z_ref[t.layout.n_q :], t.inputs, t.params)
+    np.testing.assert_allclose(e.member_length[2:], side, atol=1e-9)
+    force = e.member_force
     expected = [-tension * a / side, -tension * math.sqrt(2) / side, *[tension] * 4]
     np.testing.assert_allclose(force, expected, atol=1e-9)

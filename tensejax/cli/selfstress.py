@@ -17,7 +17,6 @@ def _cmd_selfstress(args) -> int:
     positions = None
     if args.at_equilibrium:
         from .. import tensegrity
-        from ..mechanisms import nodal
         from ..progress import Progress
         from ..solution import Status
 
@@ -28,7 +27,7 @@ def _cmd_selfstress(args) -> int:
             status = Status(t.status)
             print(f"no stable equilibrium from the drawing ({status.name.lower()}: {status.message})", file=sys.stderr)
             return EXIT_NO_EQUILIBRIUM
-        positions = nodal.positions(t.layout, t.z_ref[: t.layout.n_q])
+        positions = t.nodes_ref
     r = selfstress(s, positions, **({} if args.rtol is None else {"rtol": args.rtol}))
     d = {
         "rank": r.rank,

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..model import Description, Model
+from ..model import Description, Kind, Model, dataless
 from ..solution import Status
 from . import pups3_closed as closed
 from .pups3_closed import actuator_axes
@@ -190,14 +190,17 @@ def admissible(lam: jax.Array, actuator_force: jax.Array) -> jax.Array:
 
 
 MODEL = Model(
-    n_q=9,
-    n_constraints=3,
-    energy=energy,
-    constraints=constraints,
-    output=model_output,
-    warm_start=warm_start,
-    inverse_warm_start=inverse_warm_start,
-    reference=reference,
-    describe=describe,
-    admissible=admissible,
+    Kind(
+        name="pups3",
+        n_q=9,
+        n_constraints=3,
+        energy=dataless(energy),
+        constraints=dataless(constraints),
+        output=dataless(model_output),
+        warm_start=dataless(warm_start),
+        inverse_warm_start=dataless(inverse_warm_start),
+        reference=dataless(reference),
+        describe=dataless(describe),
+        admissible=dataless(admissible),
+    )
 )
