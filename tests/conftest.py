@@ -2,14 +2,13 @@
 session, in a new empty folder (so a run is as cold as on a fresh machine), shared by every process of
 the run: the pytest-xdist workers (pyproject ``addopts``: two), the notebook kernels, the command lines
 and worker interpreters they start. A solver program compiled once is loaded back wherever it is needed
-again, also after :func:`_release_compiled_programs`. JAX writes a cache entry in place, so a process
+again. JAX writes a cache entry in place, so a process
 could read an entry that another is still writing: the cache is given a size limit, which makes JAX take
 a file lock (``filelock``, a test dependency) around every read and write. The tests of the cache itself
 point it at their own folders.
 """
 
 import collections
-import gc
 import os
 import tempfile
 
@@ -64,31 +63,6 @@ def _on_event(name, seconds, **_):
 jax.monitoring.register_event_duration_secs_listener(_on_event)
 
 
-# Files handed out first, in this order (pytest-xdist hands the files out in the collection order:
-# ``--dist loadfile --no-loadscope-reorder``): the two that start the workers compile different programs
-# (two workers that start with the same program both compile it: the cache has no entry until one has
-# finished), and the tests that compile the programs of notebooks 06 (the structures) and 08 (the Pareto
-# front's gradient) run before the notebooks, which then load them. The notebooks (the largest file, ~200 s)
-# come next, so that the small files fill both workers at the end.
-FIRST = (
-    "tests/test_batch.py",
-    "tests/test_structures.py",
-    "tests/test_reinforced.py",
-    "tests/test_tradeoff.py",
-    "tests/test_notebooks.py",
-)
-LAST = ("tests/test_docs.py",)
-
-
-def pytest_collection_modifyitems(session, config, items):
-    """FIRST first, then the other files in order; tests/test_docs.py (the guides' Python blocks) last: the
-    examples use the shapes of the tests, so their programs are loaded from the session's cache, compiled by
-    the tests before them."""
-    file = lambda item: item.nodeid.split("::")[0]  # noqa: E731
-    rank = lambda item: FIRST.index(file(item)) if file(item) in FIRST else len(FIRST) + 2 * (file(item) in LAST)  # noqa: E731
-    items.sort(key=rank)
-
-
 @pytest.hookimpl(tryfirst=True)
 def pytest_runtest_setup(item):
     _current[0] = item.nodeid
@@ -109,30 +83,6 @@ def pytest_terminal_summary(terminalreporter):
     for test, c in worst:
         parts = ", ".join(f"{k} {v:.1f}" for k, v in sorted(c.items()))
         terminalreporter.write_line(f"{sum(c.values()):7.1f} s  {test}  ({parts})")
-
-
-MAPPINGS_BEFORE_CLEARING = 30_000  # of vm.max_map_count = 65,530 on the CI machine
-
-
-def _mappings() -> int:
-    try:
-        with open("/proc/self/maps") as f:
-            return sum(1 for _ in f)
-    except OSError:  # not Linux
-        return 0
-
-
-@pytest.fixture(autouse=True)
-def _release_compiled_programs():
-    """Drop every compiled program when this process holds many. Each compiled solver program holds about
-    2,330 memory mappings (2,849 after one ``tensejax.solve`` in a fresh process, 521 again after
-    ``jax.clear_caches()``), so a process that keeps ~28 of them alive reaches vm.max_map_count and XLA
-    crashes in the next compile (SIGSEGV or SIGABRT in ``backend_compile_and_load``, as full suite runs did).
-    Clearing only past a threshold keeps the programs a file's tests share."""
-    yield
-    if _mappings() > MAPPINGS_BEFORE_CLEARING:
-        jax.clear_caches()
-        gc.collect()
 
 
 def pytest_sessionfinish(session, exitstatus):

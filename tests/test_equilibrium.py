@@ -1,8 +1,5 @@
 """Direct and inverse statics of the 3-PUPS (tensejax.solve / tensejax.inverse) against independent truth:
 the closed forms of Sec. 4, SciPy's constrained minimiser, finite differences and the physics of folds.
-
-Compile time dominates, so every batched solve here has the same shape (N points) and options; small
-cases are padded into it.
 """
 
 import jax
@@ -24,12 +21,6 @@ MG = 0.02 * K  # the loaded case of the issue: m g = 0.02 K
 G = 9.81
 SQRT3 = 3.0**0.5
 CONVERGED = tj.Status.CONVERGED
-
-
-def pad(a, n=N):
-    """Repeat the last row of ``a`` up to n rows (filler points whose results are ignored)."""
-    a = np.asarray(a)
-    return np.concatenate([a, np.repeat(a[-1:], n - len(a), axis=0)])
 
 
 def cartesian_rho(rng, n, z=(1.8, 2.2)):
@@ -227,15 +218,15 @@ def effector(th):
 
 
 def central_differences(theta, solver, out):
-    """d out / d theta by central differences, all 2 * len(theta) solves in one padded batch."""
+    """d out / d theta by central differences, all 2 * len(theta) solves in one batch."""
 
     def values(pts):
-        rho, params, forces, tripod = unpack(pad(pts))
+        rho, params, forces, tripod = unpack(np.asarray(pts))
         e = solver(rho, params, forces=forces, tripod=tripod)
-        assert np.all(np.asarray(e.status)[: len(pts)] == CONVERGED)
+        assert np.all(np.asarray(e.status) == CONVERGED)
         # the premise of EPS = 1e-6: solutions accurate far below EPS * rtol
-        assert np.max(np.asarray(e.residual)[: len(pts)]) < 1e-13
-        return np.asarray(out(e))[: len(pts)]
+        assert np.max(np.asarray(e.residual)) < 1e-13
+        return np.asarray(out(e))
 
     return helpers.central_differences(values, theta, EPS)
 
@@ -354,7 +345,7 @@ def test_mixed_batch_keeps_good_points_and_shape():
     good = [(0, 0), (1, 2)]
     for i in good:
         assert status[i] == CONVERGED and np.all(np.isfinite(e.x[i])) and np.all(np.isfinite(e.q[i]))
-    alone = tj.solve(pad(rho[0, :1]), tj.Params(K=K, L=L, m=MG / G))  # the same point among good ones
+    alone = tj.solve(rho[0, :1], tj.Params(K=K, L=L, m=MG / G))  # the same point alone
     np.testing.assert_allclose(e.x[0, 0], alone.x[0], atol=1e-14)
     bad = status != CONVERGED
     assert not np.any(np.asarray(e.stable)[bad])
