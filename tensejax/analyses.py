@@ -97,7 +97,7 @@ def modes(
     lay = t.layout
     rods = np.broadcast_to(rods, shape + rods.shape)
     args = (lay.pad_q(e.q), lay.pad_lam(e.lam), e.rho, lay.pad_params(p), lay.pad_loads(f), rods)
-    w2, shapes = map_points(Point(_modes), args, shape, shared=(t.model,))
+    w2, shapes = map_points(Point(_modes), args, shape, tensegrity.chunk_of(t, DEFAULT_CHUNK), shared=(t.model,))
     k = lay.n_q - len(lay.constraints)  # the structure's own modes come first
     w2, shapes = w2[..., :k], shapes[..., :k, lay.coordinates]
     ok = e.status == Status.CONVERGED

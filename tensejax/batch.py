@@ -22,6 +22,34 @@ from .cache import exported
 # beyond the caches; benchmarks/README.md), and a chunk runs as long as its slowest lane (a fold).
 DEFAULT_CHUNK = 256
 
+# The smaller chunks a batch of fewer points than a chunk runs in (:func:`fitted_chunk`), one compiled
+# program each: one point costs one lane, a handful costs 16.
+SMALL_CHUNKS = (1, 16)
+
+
+def fitted_chunk(n: int, devices: int, chunk: int) -> int:
+    """The chunk that ``n`` points on ``devices`` devices run in: the smallest of :data:`SMALL_CHUNKS`
+    that holds each device's share, else ``chunk``."""
+    share = -(-n // max(devices, 1))
+    return next((c for c in SMALL_CHUNKS if share <= c < chunk), chunk)
+
+
+def memory_available() -> int:
+    """Bytes of memory the system has available (``MemAvailable`` of /proc/meminfo; elsewhere the free
+    physical pages), or 0 where neither can be read."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 0
+
+
 # Chunks of one batch run at once (Python threads, each calling the compiled program and waiting for its
 # result, the GIL released meanwhile): one XLA:CPU execution keeps ~1.5 of 2 cores busy (a while loop's
 # steps are sequential), two at once ~1.9, 1.4-1.8x the points per second (benchmarks/README.md). The
@@ -203,8 +231,9 @@ def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DE
     """:func:`map_batched` of ``point`` as one compiled program of ``chunk`` points per device, whatever
     the batch shape: the points are flattened and padded on the host (copies of the last point,
     computed and dropped) and run :data:`RUNNERS` chunks at a time, so a new batch shape costs no
-    compilation. ``shared`` (a tuple of pytrees, the same for every point: a model's data) is an argument
-    of the program, so that another value of it of the same shapes costs no compilation either.
+    compilation; a batch of fewer points runs in the smallest chunk that holds it (:func:`fitted_chunk`).
+    ``shared`` (a tuple of pytrees, the same for every point: a model's data) is an argument of the
+    program, so that another value of it of the same shapes costs no compilation either.
 
     Under a transformation (inputs traced by jit, grad or vmap) or for an empty batch, the points go
     through the same jitted :func:`map_batched` as one program of the batch's own shape instead."""
@@ -215,6 +244,7 @@ def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DE
     if n == 0 or traced((leaves, shared)):
         out = _program(point, shared, tree.unflatten([flat(a, jnp) for a in leaves]), chunk, devices)
         return jax.tree.map(lambda a: a.reshape(batch_shape + a.shape[1:]), out)
+    chunk = fitted_chunk(n, len(devices), chunk)
     size = chunk * len(devices)
     pick = np.minimum(np.arange(-(-n // size) * size), n - 1)
     host = [flat(np.asarray(a), np)[pick] for a in leaves]

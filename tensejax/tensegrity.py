@@ -21,7 +21,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import structure as description
-from .batch import DEFAULT_CHUNK, Point, broadcast_leaves, broadcast_to, jit, map_points
+from .batch import (
+    DEFAULT_CHUNK,
+    RUNNERS,
+    SMALL_CHUNKS,
+    Point,
+    broadcast_leaves,
+    broadcast_to,
+    jit,
+    map_points,
+    memory_available,
+)
 from .continuation import Options, from_values, map_solves, option_values
 from .equilibrium import detached_unless, solve_direct, solve_inverse
 from .kkt import kkt_residual, reduced_hessian_min_eig
@@ -186,6 +196,33 @@ def broadcast(t: Tensegrity, u, params, loads):
     return broadcast_to(u, shape + u.shape[-1:]), params, broadcast_to(loads, shape + loads.shape[-2:]), shape
 
 
+#: bytes that one point of a structure's solve program holds per squared unknown of its KKT system (n_z^2):
+#: 12 to 17 floats measured (``Compiled.memory_analysis``, benchmarks/memory.py), with room to spare
+LANE_BYTES = 8 * 24
+
+
+def lane_bytes(t: Tensegrity) -> int:
+    """The memory one point of ``t``'s solve program holds: :data:`LANE_BYTES` per squared unknown."""
+    return LANE_BYTES * (t.model.n_q + t.model.n_constraints) ** 2
+
+
+def chunk_of(t: Tensegrity, chunk: int) -> int:
+    """The points per chunk of ``t``'s programs: ``chunk``, or fewer (a size of
+    :data:`~tensejax.batch.SMALL_CHUNKS`) where the chunks that run at once (:data:`~tensejax.batch.RUNNERS`)
+    would hold more than half the memory available. ValueError where not even one point fits."""
+    budget = memory_available() // (2 * RUNNERS)
+    need = lane_bytes(t)
+    if not budget or need * chunk <= budget:
+        return chunk
+    if need > budget:
+        n_z = t.model.n_q + t.model.n_constraints
+        raise ValueError(
+            f"structure {t.structure.name!r} ({n_z} unknowns in its bucket) needs about {need / 2**30:.2f} GiB per "
+            f"equilibrium, more than the {budget / 2**30:.2f} GiB of memory available to it"
+        )
+    return max(c for c in (1, *SMALL_CHUNKS) if c * need <= budget)
+
+
 def _point(inverse, model, target, p, f, u0, q0, values):
     """One point: the equilibrium and every member's length and force (padded to the bucket); the direct
     problem starts from the equilibrium q0 of the reference problem at inputs u0 (:func:`starts`), the
@@ -206,7 +243,7 @@ def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, start=N
     u0, q0 = _reference_starts(t, shape) if start is None else start
     args = (target, t.layout.pad_params(params), t.layout.pad_loads(loads), u0, q0)
     point = Point(_point, (inverse,))
-    return map_solves(point, args, shape, chunk, opts, lambda out: out[0].status, shared=(t.model,))
+    return map_solves(point, args, shape, chunk_of(t, chunk), opts, lambda out: out[0].status, shared=(t.model,))
 
 
 def _reference_starts(t: Tensegrity, shape):
@@ -385,7 +422,7 @@ def compliance(
     e, members = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk))
     padded = (t.layout.pad_params(params), t.layout.pad_loads(loads))
     args = (e.q, e.lam, e.rho, *padded, e.status == Status.CONVERGED)
-    c = map_points(Point(_response), args, shape, chunk, shared=(t.model, index))
+    c = map_points(Point(_response), args, shape, chunk_of(t, chunk), shared=(t.model, index))
     blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)
     return NodeCompliance(c, blocks, e.status, _result(t, e, members))
 
@@ -420,7 +457,10 @@ def from_drawings(t: Tensegrity, positions, *, options: Options | None = None) -
         raise ValueError(f"positions must have shape (..., {len(s.node_names)}, 3), got {x.shape}")
     q0 = nodal.project(t.model.data, np.asarray(x - s.positions))
     point = Point(_relaxed, (options or Options(),))
-    r, nodes, lengths, forces, out, eig = map_points(point, (q0,), q0.shape[:-1], shared=(t.model, _scales(s)))
+    shared = (t.model, _scales(s))
+    r, nodes, lengths, forces, out, eig = map_points(
+        point, (q0,), q0.shape[:-1], chunk_of(t, DEFAULT_CHUNK), shared=shared
+    )
     m = len(s.members)
     return StructureEquilibrium(
         nodes=nodes[..., : len(s.node_names), :],

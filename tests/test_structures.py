@@ -121,8 +121,11 @@ def test_anchored_starts_reach_the_straight_paths_equilibria(pups3):
     assert ok.mean() > 0.9
     for a, b in ((ours.output, straight.output), (ours.member_force, straight.member_force)):
         np.testing.assert_allclose(np.asarray(a)[ok], np.asarray(b)[ok], atol=1e-9)
-    alone = tensegrity.solve(pups3, rho[2:7], params=params, loads=loads[2:7])  # other anchors in the batch
-    np.testing.assert_allclose(np.asarray(alone.output), np.asarray(ours.output)[2:7], rtol=0, atol=1e-13)
+    # the same five points among other ones (in a batch of the same size, so the same chunk program)
+    others = np.roll(np.arange(n), 100)
+    among = np.concatenate([np.arange(2, 7), others[5:]])
+    mixed = tensegrity.solve(pups3, rho[among], params=params, loads=loads[among])
+    np.testing.assert_allclose(np.asarray(mixed.output)[:5], np.asarray(ours.output)[2:7], rtol=0, atol=1e-13)
     with pytest.raises(ValueError, match="anchor spacing"):
         tensegrity.solve(pups3, rho[2:4], anchor_spacing=-1.0)
 
