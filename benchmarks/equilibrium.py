@@ -6,7 +6,7 @@ Inputs: actuator lengths of n random poses in the Cartesian region of Fig. 6 (z 
 by the closed-form inverse (Eqs. 26-28). optimistix has no continuation: it runs Newton on the fully
 loaded problem from the warm start, as one jitted program over the batch (its chunks one after another;
 its LU is LAPACK's, whose custom calls hang concurrent runs of the XLA:CPU runtime, so it cannot run
-chunks at once as tensejax does, ``tensejax.batch.RUNNERS``). SciPy runs on a subset; its per-point time
+chunks at once as tensejax does, ``tensejax.engine.batch.RUNNERS``). SciPy runs on a subset; its per-point time
 is extrapolated.
 
     python benchmarks/equilibrium.py [--n 16384] [--scipy-n 200] [--repeat 3] [--out FILE]
@@ -25,9 +25,9 @@ from report import emit, machine  # benchmarks/report.py, beside this script
 
 import tensejax as tj
 from tensejax import closed
-from tensejax.batch import DEFAULT_CHUNK, map_batched
-from tensejax.kkt import kkt_residual, multipliers
-from tensejax.mechanisms.pups3 import MODEL, Params, zero_loads
+from tensejax.engine.batch import DEFAULT_CHUNK, map_batched
+from tensejax.engine.kkt import kkt_residual, multipliers
+from tensejax.models.pups3 import MODEL, Params, zero_loads
 
 MG = 0.02  # m g in units of K
 

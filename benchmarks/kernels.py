@@ -31,9 +31,9 @@ from jax.extend import core as jax_core
 from report import emit, machine
 
 import tensejax as tj
-from tensejax import kkt, linalg
-from tensejax.batch import CPU_COMPILER_OPTIONS
-from tensejax.mechanisms.pups3 import MODEL, Params, zero_loads
+from tensejax.engine import kkt, linalg
+from tensejax.engine.batch import CPU_COMPILER_OPTIONS
+from tensejax.models.pups3 import MODEL, Params, zero_loads
 
 B = 256  # one chunk
 ARITHMETIC = {"mul": np.multiply, "add": np.add, "add_any": np.add, "sub": np.subtract, "div": np.divide}

@@ -27,9 +27,9 @@ from equilibrium import MG, inputs, timed  # benchmarks/equilibrium.py, beside t
 from report import emit, machine
 
 import tensejax as tj
-from tensejax import kkt, linalg
-from tensejax.batch import DEFAULT_CHUNK, map_batched
-from tensejax.mechanisms.pups3 import MODEL, Params, zero_loads
+from tensejax.engine import kkt, linalg
+from tensejax.engine.batch import DEFAULT_CHUNK, map_batched
+from tensejax.models.pups3 import MODEL, Params, zero_loads
 
 N_Z = MODEL.n_q + MODEL.n_constraints  # 12 unknowns
 N_REDUCED = MODEL.n_q - MODEL.n_constraints  # 6: the reduced Hessian

@@ -1,5 +1,5 @@
 """Chunks at once: the loaded-equilibrium throughput and the Fig. 5 set's batched solve with
-``tensejax.batch.RUNNERS`` chunks running at a time, the settings alternating in one process (the VM's speed
+``tensejax.engine.batch.RUNNERS`` chunks running at a time, the settings alternating in one process (the VM's speed
 drifts within minutes), and the process CPU time over wall time of each run. Every setting must give the
 results of one runner bit for bit.
 
@@ -16,7 +16,8 @@ from equilibrium import MG, inputs  # benchmarks/equilibrium.py, beside this scr
 from report import emit, machine
 
 import tensejax as tj
-from tensejax import batch, loads
+from tensejax import loads
+from tensejax.engine import batch
 
 
 def timed(fn):

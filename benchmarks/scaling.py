@@ -19,7 +19,7 @@ from report import emit, machine  # benchmarks/report.py, beside this script
 CHILD = """
 import json, resource, sys, time
 import jax, numpy as np, tensejax
-from tensejax.batch import DEFAULT_CHUNK
+from tensejax.engine.batch import DEFAULT_CHUNK
 n, lo, hi, chunk = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]) or DEFAULT_CHUNK
 rho = np.random.default_rng(0).uniform(lo, hi, (n, 3))
 params = tensejax.Params(m=0.02 / 9.81)

@@ -50,7 +50,7 @@ def main() -> None:
     a = ap.parse_args()
     rho = inputs(a.n)
     m = MG / tj.Params().g
-    t = tensegrity.prepare(pathlib.Path(tj.__file__).parent / "examples" / "pups3.json")
+    t = tensegrity.prepare(pathlib.Path(tj.__file__).parent / "structures" / "examples" / "pups3.json")
     heavy = np.array([n[0] in "AC" for n in t.structure.node_names], dtype=float)
     params = t.params._replace(mass=m * heavy)
     runs = (

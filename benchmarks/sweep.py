@@ -68,7 +68,7 @@ def main() -> None:
 
     import tensejax
     from tensejax import sweep as sw
-    from tensejax.cache import enable_persistent_cache
+    from tensejax.engine.cache import enable_persistent_cache
 
     cache = enable_persistent_cache()  # as the CLI: a second run loads the compiled chunk program
 

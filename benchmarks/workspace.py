@@ -23,8 +23,8 @@ from report import emit, machine  # benchmarks/report.py, beside this script
 import tensejax
 from tensejax import Params, Status
 from tensejax import workspace as ws
-from tensejax.kkt import kkt_residual, multipliers
-from tensejax.mechanisms import pups3
+from tensejax.engine.kkt import kkt_residual, multipliers
+from tensejax.models import pups3
 
 
 def best_of(fn, repeat=2):

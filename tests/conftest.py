@@ -24,7 +24,7 @@ os.environ["TENSEJAX_CACHE_DIR"] = os.environ["JAX_COMPILATION_CACHE_DIR"] = CAC
 import jax  # noqa: E402
 
 import tensejax  # noqa: E402, F401
-from tensejax.batch import CPU_COMPILER_OPTIONS  # noqa: E402
+from tensejax.engine.batch import CPU_COMPILER_OPTIONS  # noqa: E402
 
 import helpers  # noqa: E402  (tests/, beside this file)
 
@@ -37,7 +37,7 @@ import helpers  # noqa: E402  (tests/, beside this file)
 # programs 2.8x slower; CHANGELOG.md.)
 XLA_CPU_FLAGS = " ".join(f"--{k}={str(v).lower()}" for k, v in CPU_COMPILER_OPTIONS.items())
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {XLA_CPU_FLAGS}".strip()
-from tensejax.cache import enable_persistent_cache  # noqa: E402
+from tensejax.engine.cache import enable_persistent_cache  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)  # set here too, not only as a side effect of importing tensejax
 jax.config.update("jax_compilation_cache_max_size", CACHE_LIMIT)

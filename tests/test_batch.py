@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 import tensejax
-from tensejax import batch, closed, continuation
-from tensejax.batch import map_batched
+from tensejax import closed
+from tensejax.engine import batch, continuation
+from tensejax.engine.batch import map_batched
 
 # A loaded batch with every kind of outcome: converged, folded (m g = 0.02 K), outside the workspace.
 RHO = np.random.default_rng(0).uniform(1.5, 3.0, (100, 3))
@@ -121,7 +122,7 @@ SHARDED = textwrap.dedent(
     """
     import json, sys
     import jax, numpy as np, tensejax
-    from tensejax.batch import map_batched
+    from tensejax.engine.batch import map_batched
     rho = np.array(json.loads(sys.argv[1]))
     e = tensejax.solve(rho, tensejax.Params(m=0.02 / 9.81), chunk=2)
     traced = str(jax.make_jaxpr(lambda r: map_batched(lambda p: p * 2.0, (r,), r.shape[:-1]))(rho))

@@ -17,8 +17,8 @@ import pytest
 import tensejax
 from tensejax import cli, objectives
 from tensejax import design as D
-from tensejax.kkt import kkt_residual, reduced_hessian_min_eig
-from tensejax.mechanisms.pups3 import MODEL
+from tensejax.engine.kkt import kkt_residual, reduced_hessian_min_eig
+from tensejax.models.pups3 import MODEL
 
 REACHABLE = D.Design(K=0.8, K_base=0.7, L=0.85)  # a design inside the bounds whose stiffness is the target
 

@@ -1,7 +1,7 @@
 """The README and the guides in docs/ run as shown.
 
 - Every fenced ```python block runs, each in a fresh namespace, in a scratch folder that holds a link
-  to ``tensejax/`` (so that ``tensejax/examples/...`` paths resolve). A block preceded by the line
+  to ``tensejax/`` (so that ``tensejax/structures/examples/...`` paths resolve). A block preceded by the line
   ``<!-- no-test -->`` (a long computation) is not run but checked statically: it parses, imports, reads
   attributes that exist and calls with arguments its callables' signatures accept; blocks that are not
   meant to run are fenced as ```text. A block

@@ -11,7 +11,7 @@ import scipy.optimize
 
 import tensejax as tj
 from tensejax import closed
-from tensejax.mechanisms import pups3
+from tensejax.models import pups3
 
 import helpers
 
@@ -299,7 +299,7 @@ def test_differentiable_reattaches_the_implicit_derivatives():
     """Equilibria solved eagerly, made differentiable afterwards (statics.differentiable): d(q, lam)/d(rho, K)
     and, for the inverse problem, d rho/d x, against central differences of fresh solves; a failed point
     of the batch keeps every derivative finite (zero) and the others unchanged."""
-    from tensejax import statics
+    from tensejax.analyses import statics
 
     m = 0.02 / 9.81
     rho = np.array([2.0, 2.1, 1.9])
@@ -385,7 +385,7 @@ def test_traced_solves_equal_the_eager_ones_statuses_included():
 def test_without_callback_backends_a_traced_solve_is_self_contained(monkeypatch):
     """continuation.CALLBACK_BACKENDS = () traces the continuation into the caller's program (one pass, no
     host callback: what jax.export needs); by default on the CPU the program calls it back. Lowered only."""
-    from tensejax import continuation
+    from tensejax.engine import continuation
 
     f = jax.jit(lambda r: tj.solve(r, tj.Params(m=MG / G), tripod=[0.0, 0.0, -0.1]).x)
     rho = np.full((4, 3), 2.0)

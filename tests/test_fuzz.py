@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 import tensejax as tj
 from tensejax.cli import run
 from tensejax.cli.app import build_parser
-from tensejax.mechanisms import pups3
+from tensejax.models import pups3
 
 N = 10
 EXAMPLES = int(os.environ.get("TENSEJAX_FUZZ_EXAMPLES", "0"))

@@ -7,10 +7,9 @@ import math
 import numpy as np
 import pytest
 from matplotlib.colors import to_rgba
-
-from tensejax import Status, plot
 from tensejax.structure import Builder
-from tensejax.tensegrity import StructureEquilibrium
+
+from tensejax import Equilibrium, Status, plot
 
 
 def prism_equilibrium():
@@ -39,7 +38,12 @@ def prism_equilibrium():
     force = np.repeat([-1.0, 1 / math.sqrt(3), 1 / math.sqrt(3), 1.0], 3) * length
     force[8] = 0.0
     out = x[3:].mean(0)
-    e = StructureEquilibrium(x, length, force, out, np.zeros(0), 0.0, np.nan, True, Status.CONVERGED, 1.0, None)
+    nan = np.full(0, np.nan)
+    e = Equilibrium(
+        x=out, q=nan, lam=nan, rho=np.zeros(0), nodes=x, cable_tension=nan, actuator_force=nan, spring_length=nan,
+        member_length=length, member_force=force, residual=0.0, iterations=0, min_reduced_hessian_eig=np.nan,
+        stable=True, status=Status.CONVERGED, load_factor=1.0,
+    )  # fmt: skip
     return s, e
 
 

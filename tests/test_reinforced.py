@@ -1,4 +1,4 @@
-"""The 3-PUPS reinforced by Knight's diagonal cables (tensejax/examples/pups3_reinforced.json) against
+"""The 3-PUPS reinforced by Knight's diagonal cables (tensejax/structures/examples/pups3_reinforced.json) against
 an independent model of the same description: its energy, constraints and mass matrix written here in
 NumPy over all node coordinates (supports as linear constraints), the multipliers by least squares, the
 Hessian of the Lagrangian by central differences of the analytic gradient, the tangent space by SciPy's

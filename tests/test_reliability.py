@@ -16,12 +16,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tensejax.loads import direction
 
 import tensejax as tj
 from tensejax import design, stability, stiffness
+from tensejax.analyses.statics import validate_params
 from tensejax.cli import run
-from tensejax.loads import direction
-from tensejax.statics import validate_params
 
 M = 0.002  # m g = 0.0196 K: gravity makes the equilibrium depend on K
 GOOD = np.array([[2.0, 2.1, 1.9], [2.2, 2.0, 2.0], [1.8, 1.9, 2.0]])
@@ -226,7 +226,7 @@ def test_cli_design_keeps_the_tensejax_cache(monkeypatch, capsys):
 CACHED = textwrap.dedent(
     """
     import jax, jax.numpy as jnp
-    from tensejax.cache import enable_persistent_cache
+    from tensejax.engine.cache import enable_persistent_cache
     assert enable_persistent_cache()
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
     print(float(jax.jit(lambda x: jnp.sin(x) @ jnp.cos(x).T)(jnp.ones((3, 3))).sum()))
@@ -249,7 +249,7 @@ def test_a_corrupted_compilation_cache_falls_back_to_compiling(tmp_path):
 
 
 def test_cache_off_and_elsewhere(monkeypatch, tmp_path):
-    from tensejax.cache import LOCKED_CACHE_BYTES, enable_persistent_cache
+    from tensejax.engine.cache import LOCKED_CACHE_BYTES, enable_persistent_cache
 
     before, limit = jax.config.jax_compilation_cache_dir, jax.config.jax_compilation_cache_max_size
     try:
@@ -274,7 +274,7 @@ def test_exported_programs_are_traced_once_and_loaded_again(monkeypatch, tmp_pat
     """cache.exported: the first call traces the function and writes its program to the cache folder; with
     the process's own table emptied (a new process), the program is loaded, not traced, and computes the
     same; a damaged file is a miss (traced and written again); other shapes and statics are other programs."""
-    from tensejax import cache
+    from tensejax.engine import cache
 
     traced = []
 
@@ -311,11 +311,11 @@ def test_exported_programs_are_traced_once_and_loaded_again(monkeypatch, tmp_pat
 def test_processes_trace_and_compile_one_program_one_at_a_time(tmp_path):
     """cache._locked: while this process holds a program's lock, another process that needs the same
     program waits (it would otherwise compile it as well), and goes on once the lock is released."""
-    from tensejax import cache
+    from tensejax.engine import cache
 
     path = tmp_path / cache.PROGRAMS / "program.jaxexport"
     code = (
-        "import time; from pathlib import Path; from tensejax import cache\n"
+        "import time; from pathlib import Path; from tensejax.engine import cache\n"
         f"print('ready', flush=True)\nwith cache._locked(Path({str(path)!r})): print(time.time())"
     )
     with cache._locked(path):
@@ -328,19 +328,19 @@ def test_processes_trace_and_compile_one_program_one_at_a_time(tmp_path):
 
 
 def test_describe_names_only_what_another_process_finds_again():
-    from tensejax import cache
-    from tensejax.batch import Point
-    from tensejax.mechanisms.pups3 import MODEL
-    from tensejax.statics import direct_point
+    from tensejax.analyses.statics import direct_point
+    from tensejax.engine import cache
+    from tensejax.engine.batch import Point
+    from tensejax.models.pups3 import MODEL
 
     assert (
         cache.describe((1, 2.5, "a", None, True))
         == "builtins.tuple(int:1, float:2.5, str:'a', NoneType:None, bool:True)"
     )
-    point = "tensejax.batch.Point(tensejax.statics.direct_point, builtins.tuple())"
+    point = "tensejax.engine.batch.Point(tensejax.analyses.statics.direct_point, builtins.tuple())"
     assert cache.describe(Point(direct_point)) == point
     kind = cache.describe(MODEL.kind)
-    assert kind == cache.describe(MODEL.kind) and "tensejax.mechanisms.pups3.energy" in kind
+    assert kind == cache.describe(MODEL.kind) and "tensejax.models.pups3.energy" in kind
     closure = (lambda k: lambda x: k * x)(2.0)
     assert cache.describe(closure) is None and cache.describe((1, lambda x: x)) is None
     assert cache.describe(np.ones(2)) is None and cache.describe(tj.Options()) is not None
@@ -390,9 +390,9 @@ SHARDED = textwrap.dedent(
     import json
     import jax, jax.numpy as jnp, numpy as np
     import tensejax as tj
-    from tensejax.batch import map_batched
-    from tensejax.equilibrium import solve_direct
-    from tensejax.mechanisms.pups3 import MODEL, zero_loads
+    from tensejax.engine.batch import map_batched
+    from tensejax.engine.equilibrium import solve_direct
+    from tensejax.models.pups3 import MODEL, zero_loads
     from tensejax.stiffness import node_response, pups3_nodes
 
     n, rng = 1024, np.random.default_rng(0)

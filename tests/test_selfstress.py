@@ -11,14 +11,14 @@ from importlib.resources import files
 
 import numpy as np
 import pytest
-
-from tensejax import Status, tensegrity
-from tensejax.cli.app import run
-from tensejax.mechanisms import nodal
 from tensejax.selfstress import selfstress
 from tensejax.structure import Builder, load
 
-EXAMPLES = files("tensejax") / "examples"
+from tensejax import Status, tensegrity
+from tensejax.cli.app import run
+from tensejax.models import nodal
+
+EXAMPLES = files("tensejax") / "structures" / "examples"
 PLANE = {"plane": [0.0, 0.0, 1.0]}
 
 

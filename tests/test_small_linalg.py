@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tensejax.linalg import (
+from tensejax.engine.linalg import (
     determinant,
     eigenvector,
     eigh,

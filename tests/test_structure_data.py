@@ -10,11 +10,11 @@ import math
 import jax
 import numpy as np
 import pytest
+from tensejax.structure import Builder
 
 import tensejax as tj
 from tensejax import analyses, tensegrity
-from tensejax.mechanisms import nodal
-from tensejax.structure import Builder
+from tensejax.models import nodal
 
 import helpers
 
@@ -40,7 +40,15 @@ def prism(n: int = 4, *, rest: float = 0.3, bar: float = 2.1656, radius: float =
 
 def larger(bucket: nodal.Bucket) -> nodal.Bucket:
     """The next size up of every padded size of ``bucket`` (the inputs stay)."""
-    return bucket._replace(**{f: nodal.size_step(getattr(bucket, f) + 1) for f in bucket._fields if f != "inputs"})
+    springs, constraints = nodal.cheap_step(bucket.springs + 1), nodal.size_step(bucket.constraints + 1)
+    return nodal.Bucket(
+        nodes=nodal.cheap_step(bucket.nodes + 1),
+        coordinates=nodal.size_step(bucket.coordinates + 1),
+        constraints=constraints,
+        springs=springs,
+        members=springs + constraints,
+        inputs=bucket.inputs,
+    )
 
 
 @pytest.fixture(scope="module")

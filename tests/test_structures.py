@@ -12,16 +12,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tensejax.structure import Builder, from_dict
 
 import tensejax as tj
 from tensejax import analyses, stiffness, tensegrity
 from tensejax.cli import run
-from tensejax.mechanisms.nodal import StructureParams
-from tensejax.structure import Builder, from_dict
+from tensejax.models.nodal import StructureParams
 
 import helpers
 
-EXAMPLES = pathlib.Path(tj.__file__).parent / "examples"
+EXAMPLES = pathlib.Path(tj.__file__).parent / "structures" / "examples"
 CONVERGED = tj.Status.CONVERGED
 N = 1024
 G = 9.81
@@ -346,7 +346,7 @@ def test_cli_solve_and_stiffness_structure_keys(tmp_path, capsys):
 def test_tripod_forces_are_the_struts_axial_forces():
     """Sec. 3.3: the struts are joined by spherical joints, so the forces f_T puts on C1..C3 (the
     gradient of f_T . T(c)) lie along the struts and sum to f_T, also off the equilateral triangle."""
-    from tensejax.mechanisms import pups3
+    from tensejax.models import pups3
 
     rng = np.random.default_rng(3)
     L = 0.5**0.5

@@ -23,7 +23,7 @@ import pytest
 from tensejax import Status
 from tensejax import sweep as sw
 from tensejax.cli.app import run
-from tensejax.mechanisms import pups3_closed as closed
+from tensejax.models import pups3_closed as closed
 
 GRID = sw.actuator_grid(1.5, 3.0, 7)
 CHUNK = 64

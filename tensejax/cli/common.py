@@ -71,7 +71,7 @@ def add_params(p: argparse.ArgumentParser, loads: bool = True) -> None:
 
 
 def params_from(args):
-    from ..mechanisms.pups3 import Params
+    from ..models.pups3 import Params
 
     if args.m < 0:
         raise InvalidInput("--m must be >= 0")
@@ -136,8 +136,8 @@ def add_structure(p, *, loads: bool = True) -> None:
 def structure_from(args):
     """(Tensegrity, inputs dict, node loads dict or None) from ``--structure``, ``--input`` and
     ``--force``; InvalidInput for a file or value the user must change."""
-    from .. import tensegrity
-    from ..solution import Status
+    from ..analyses import tensegrity
+    from ..engine.solution import Status
 
     if getattr(args, "rho", None) is not None:
         raise InvalidInput("--rho is for the 3-PUPS; a structure takes --input NAME=VALUE")

@@ -6,9 +6,9 @@ from .common import EXIT_NO_EQUILIBRIUM, InvalidInput, finite_float, positive_fl
 
 
 def _cmd_design(args) -> int:
-    # compiling the differentiated solver dominates a run: main() has enabled tensejax.cache for it
+    # compiling the differentiated solver dominates a run: main() has enabled tensejax.engine.cache for it
     from .. import design
-    from ..progress import Progress
+    from .progress import Progress
 
     if args.steps is None:
         args.steps = 40 if args.objective == "pareto" else 20
@@ -22,7 +22,7 @@ def _cmd_design(args) -> int:
     with Progress(f"design {args.objective}", args.steps, delay=0.0) as bar:
         result = design.run(problem, args.steps, progress=bar)
     if args.plot:
-        from .. import plot
+        from ..views import plot
 
         plot.save(plot.design_history(result), args.plot)
     v = result["verification"]
@@ -42,8 +42,8 @@ def _cmd_design(args) -> int:
 
 
 def _pareto(args) -> int:
-    from .. import front, tradeoff
-    from ..progress import Progress
+    from ..design import front, tradeoff
+    from .progress import Progress
 
     if args.grid is not None and args.grid < 2:
         raise InvalidInput("--grid must be >= 2 for 'pareto' (points per side of the actuator range)")
@@ -56,7 +56,7 @@ def _pareto(args) -> int:
     with Progress("design pareto", args.steps, delay=0.0) as bar:
         result = front.pareto(weights, steps=args.steps, setup=setup, progress=bar.update)
     if args.plot:
-        from .. import plot
+        from ..views import plot
 
         plot.save(plot.pareto_front(result), args.plot)
     if args.json:

@@ -19,9 +19,9 @@ def _emit(d: dict, target: str) -> None:
 
 
 def _cmd_map(args, params) -> int:
-    from .. import loads, slices
-    from ..progress import Progress
-    from ..solution import Status
+    from ..analyses import loads, slices
+    from ..engine.solution import Status
+    from .progress import Progress
 
     if args.z is None:
         raise InvalidInput("--map needs --z Z, the height of the slice")
@@ -48,7 +48,7 @@ def _cmd_map(args, params) -> int:
         "rho": r.rho,
     }
     if args.plot:
-        from .. import plot
+        from ..views import plot
 
         plot.save(plot.force_map(r), args.plot)
     if args.json:
@@ -69,8 +69,8 @@ def _cmd_map(args, params) -> int:
 
 
 def _cmd_forces(args) -> int:
-    from .. import loads
-    from ..progress import Progress
+    from ..analyses import loads
+    from .progress import Progress
 
     params = params_from(args)
     args.n_v1 = (12 if args.map else 72) if args.n_v1 is None else args.n_v1
@@ -96,7 +96,7 @@ def _cmd_forces(args) -> int:
         d = {"v1": r.v1, "v2": r.v2, "max_force": r.max_force, "reason": r.reason.tolist()}
     d["criterion"] = r.criterion
     if args.plot:
-        from .. import plot
+        from ..views import plot
 
         if args.direction is not None:
             raise InvalidInput("--plot needs a grid of directions, not --direction")

@@ -21,7 +21,7 @@ from .common import (
 def modes_dict(r, position: str):
     """(status, the JSON object of ``tensejax modes``) for one point of a :class:`~tensejax.vibrations.Modes`;
     ``position`` names the key of the effector position (``x`` for the 3-PUPS, ``output`` for a structure)."""
-    from ..solution import Status
+    from ..engine.solution import Status
 
     status = Status(int(r.status))
     return status, {
@@ -36,8 +36,8 @@ def modes_dict(r, position: str):
 
 def _cmd_structure_modes(args) -> int:
     """``tensejax modes --structure FILE``: the same keys for a described structure (node masses)."""
-    from .. import analyses
-    from ..solution import Status
+    from ..analyses import structures as analyses
+    from ..engine.solution import Status
 
     t, inputs, loads = structure_from(args)
     r = analyses.modes(t, inputs, loads=loads, criterion=args.criterion)
@@ -52,8 +52,8 @@ def _cmd_structure_modes(args) -> int:
 
 
 def _cmd_modes(args) -> int:
-    from .. import vibrations
-    from ..solution import Status
+    from ..analyses import vibrations
+    from ..engine.solution import Status
 
     if args.structure:
         return _cmd_structure_modes(args)
@@ -73,7 +73,7 @@ def _cmd_modes(args) -> int:
     )
     status, d = modes_dict(r, "x")
     if args.plot:
-        from .. import plot
+        from ..views import plot
 
         if status != Status.CONVERGED:
             raise InvalidInput(f"no stable equilibrium to draw ({d['status']})")

@@ -8,17 +8,17 @@ from .common import EXIT_NO_EQUILIBRIUM, InvalidInput, positive_float, print_jso
 
 
 def _cmd_selfstress(args) -> int:
-    from .. import structure
-    from ..selfstress import selfstress
+    from ..analyses.selfstress import selfstress
+    from ..structures import description as structure
 
     if args.rtol is not None and args.rtol >= 1:
         raise InvalidInput("--rtol must be < 1")
     s = structure.load(args.structure)  # ValueError: exit 2 with its one-line message
     positions = None
     if args.at_equilibrium:
-        from .. import tensegrity
-        from ..progress import Progress
-        from ..solution import Status
+        from ..analyses import tensegrity
+        from ..engine.solution import Status
+        from .progress import Progress
 
         with Progress("equilibrium from the drawing", 1) as bar:
             t = tensegrity.prepare(s)

@@ -21,7 +21,7 @@ from .common import (
 
 def equilibrium_dict(e) -> dict:
     """The JSON object of one equilibrium (keys of ``tensejax solve --json``)."""
-    from ..solution import Status
+    from ..engine.solution import Status
 
     return {
         "status": Status(int(e.status)).name.lower(),
@@ -44,7 +44,7 @@ def equilibrium_dict(e) -> dict:
 
 def structure_dict(t, e) -> dict:
     """The JSON object of one equilibrium of a structure (keys of ``tensejax solve --structure --json``)."""
-    from ..solution import Status
+    from ..engine.solution import Status
 
     s = t.structure
     return {
@@ -66,13 +66,13 @@ def structure_dict(t, e) -> dict:
 
 
 def _cmd_structure(args) -> int:
-    from .. import tensegrity
+    from ..analyses import tensegrity
 
     t, inputs, loads = structure_from(args)
     e = tensegrity.solve(t, inputs, loads=loads, criterion=args.criterion)
     d = structure_dict(t, e)
     if args.plot:
-        from .. import plot
+        from ..views import plot
 
         plot.save(plot.structure_3d(t.structure, e), args.plot)
     if args.json:
@@ -85,7 +85,7 @@ def _cmd_structure(args) -> int:
 
 
 def _cmd_equilibrium(args, inverse: bool) -> int:
-    from .. import statics
+    from ..analyses import statics
 
     if not inverse and args.structure:
         return _cmd_structure(args)
@@ -158,7 +158,7 @@ def _add_common(p) -> None:
 
 def _cmd_reproduce(args) -> int:
     from .. import report
-    from ..progress import Progress
+    from .progress import Progress
 
     if args.jobs is not None and args.jobs < 1:
         raise InvalidInput(f"--jobs must be at least 1, got {args.jobs}")

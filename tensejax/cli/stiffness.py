@@ -22,8 +22,8 @@ from .common import (
 
 def _stiffness_dict(comp, params, method: str, df) -> dict:
     """The JSON object of ``tensejax stiffness --json`` at one configuration."""
-    from .. import stiffness
-    from ..solution import Status
+    from ..analyses import stiffness
+    from ..engine.solution import Status
 
     status = Status(int(comp.status))
     pr = stiffness.principal(comp, params.K)
@@ -51,8 +51,8 @@ def _stiffness_dict(comp, params, method: str, df) -> dict:
 
 def _cmd_structure_stiffness(args) -> int:
     """``tensejax stiffness --structure FILE --node NAME``: the keys of the 3-PUPS's for one node."""
-    from .. import tensegrity
-    from ..solution import Status
+    from ..analyses import tensegrity
+    from ..engine.solution import Status
 
     if args.node is None:
         raise InvalidInput("--structure needs --node NAME (the node whose stiffness is computed)")
@@ -86,7 +86,7 @@ def _cmd_structure_stiffness(args) -> int:
 
 
 def _cmd_stiffness(args) -> int:
-    from .. import stiffness
+    from ..analyses import stiffness
 
     if args.structure:
         return _cmd_structure_stiffness(args)
@@ -135,8 +135,8 @@ def add_stiffness(sub) -> None:
 def _cmd_map_stiffness(args) -> int:
     import json
 
-    from .. import stiffness
-    from ..progress import Progress
+    from ..analyses import stiffness
+    from .progress import Progress
 
     params = params_from(args)
     forces, tripod = loads_from(args)
@@ -152,7 +152,7 @@ def _cmd_map_stiffness(args) -> int:
         with open(args.json, "w") as f:
             json.dump(to_json({**smap._asdict(), "summary": summary}), f)
     if args.plot:
-        from .. import plot
+        from ..views import plot
 
         plot.save(plot.fig6_stiffness_maps(smap), args.plot)
     print_json(summary)

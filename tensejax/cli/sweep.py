@@ -6,8 +6,8 @@ from .common import InvalidInput, add_params, loads_from, params_from, positive_
 
 
 def _cmd_sweep(args) -> int:
-    from .. import sweep
-    from ..progress import Progress
+    from ..analyses import sweep
+    from .progress import Progress
 
     if args.n < 1 or args.chunk < 1:
         raise InvalidInput("--n and --chunk must be >= 1")

@@ -8,9 +8,9 @@ from .common import InvalidInput, add_params, finite_float, loads_from, params_f
 
 
 def _cmd_workspace(args) -> int:
-    from .. import workspace as ws
-    from ..progress import Progress
-    from ..solution import Status
+    from ..analyses import workspace as ws
+    from ..engine.solution import Status
+    from .progress import Progress
 
     rng = ws.validate_range(ws.Range(L=args.L, rho_min=args.rho_min, rho_max=args.rho_max))
     if args.actuator:
@@ -47,7 +47,7 @@ def _cmd_workspace(args) -> int:
                 "slices": [{"z": float(z), "area": float(a)} for z, a in zip(lw["z"], lw["area"], strict=True)],
             }  # fmt: skip
     if args.plot:
-        from .. import plot
+        from ..views import plot
 
         if loaded:
             fig = plot.loaded_vs_unloaded(lw)
@@ -74,8 +74,8 @@ def _cmd_workspace(args) -> int:
 def _actuator_workspace(args, rng) -> int:
     import jax.numpy as jnp
 
-    from .. import workspace as ws
-    from ..mechanisms import pups3_closed as closed
+    from ..analyses import workspace as ws
+    from ..models import pups3_closed as closed
 
     if args.n < 2:
         raise InvalidInput("--n must be >= 2")
@@ -88,7 +88,7 @@ def _actuator_workspace(args, rng) -> int:
         "S1_at_vertices": [float(closed.S1(jnp.asarray(v), rng.L)) for v in ws.singular_vertices(rng.L)],
     }  # fmt: skip
     if args.plot:
-        from .. import plot
+        from ..views import plot
 
         plot.save(plot.fig8_actuator_workspace(rng.L, max(rng.rho_max, 3.0)), args.plot)
     if args.json:

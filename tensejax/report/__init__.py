@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 import jax
 
-from .. import cache
+from ..engine import cache
 from . import beyond, paper
 from .context import Context, context
 from .markdown import write_report
@@ -48,7 +48,7 @@ def reproduce(out: str, progress=None, jobs: int | None = None) -> dict:
     The groups of :data:`GROUPS` run side by side: the first in this process, each other one in a process of
     its own (which compiles the programs it needs, or loads them from the caller's persistent compilation
     cache), ``jobs`` processes in all (default: one per core, at most one per group); ``jobs=1`` runs every
-    section in this process. ``progress`` (a :class:`~tensejax.progress.Progress`) advances by one per
+    section in this process. ``progress`` (a :class:`~tensejax.cli.progress.Progress`) advances by one per
     section done."""
     if jobs is not None and jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import comparison, loads, plot, slices, tensegrity, vibrations
+from ..analyses import comparison, loads, slices, tensegrity, vibrations
+from ..views import plot
 from .context import Context, row, save
 
 
@@ -52,7 +53,7 @@ def section_beyond_the_paper(ctx: Context) -> tuple[list[dict], list[str]]:
 
 
 def section_reinforced(ctx: Context) -> tuple[list[dict], list[str]]:
-    """The 3-PUPS reinforced by Knight's diagonals (``tensejax/examples/pups3_reinforced.json``: the second
+    """The 3-PUPS reinforced by Knight's diagonals (``tensejax/structures/examples/pups3_reinforced.json``: the second
     diagonal A_i C_(i+1) of each lateral face as an elastic cable) against the plain description, by the
     same analyses (:func:`tensejax.comparison.analyse`): stiffness at C1, allowable tripod loads,
     frequencies (legs as uniform rods of 0.2), the workspace over a 7^3 grid of rho in [1.5, 3]."""

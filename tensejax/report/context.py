@@ -6,8 +6,8 @@ from __future__ import annotations
 import os
 from typing import NamedTuple
 
-from .. import plot
-from ..mechanisms.pups3 import Params
+from ..models.pups3 import Params
+from ..views import plot
 
 
 class Context(NamedTuple):

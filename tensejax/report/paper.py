@@ -7,11 +7,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import closed, loads, plot, statics
-from .. import stability as st
-from .. import stiffness as sf
-from .. import workspace as ws
-from ..mechanisms.pups3 import SQRT3
+from .. import closed
+from ..analyses import loads, statics
+from ..analyses import stability as st
+from ..analyses import stiffness as sf
+from ..analyses import workspace as ws
+from ..models.pups3 import SQRT3
+from ..views import plot
 from .context import Context, row, save
 
 # --- Sec. 4.1-4.2 and 4.7: the closed forms against the numerical equilibria ------------------------

@@ -1,0 +1,188 @@
+"""Direct and inverse static problems of the 3-PUPS (Sec. 3.1, 3.2), batched and differentiable.
+
+``solve`` and ``inverse`` accept any leading batch shape, validate what can be validated before
+tracing, and return an :class:`~tensejax.engine.solution.Equilibrium` with a status per point.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..engine.batch import DEFAULT_CHUNK, Point, broadcast_leaves, broadcast_to, map_points
+from ..engine.continuation import Options, from_values, map_solves
+from ..engine.equilibrium import detached_unless, implicit, solve_direct, solve_inverse
+from ..engine.kkt import kkt_matrix, reduced_hessian_min_eig
+from ..engine.solution import Equilibrium, Status
+from ..models.pups3 import MODEL, Loads, Params
+
+
+def _concrete(a) -> bool:
+    return not isinstance(a, jax.core.Tracer)
+
+
+def validate_params(params: Params) -> Params:
+    """Check parameter values a user can get wrong; raise ValueError with a sentence to act on."""
+    if not isinstance(params, Params):
+        raise ValueError(f"params must be tensejax.Params, got {type(params).__name__}")
+    rules = {"K": "> 0", "L": "> 0", "Lp": "> 0", "m": ">= 0", "g": "finite", "base_ratio": "> 0"}
+    for name, rule in rules.items():
+        value = getattr(params, name)
+        if not _concrete(value):
+            continue
+        v = np.asarray(value, dtype=float)
+        ok = np.isfinite(v) & {"> 0": v > 0, ">= 0": v >= 0, "finite": True}[rule]
+        if not np.all(ok):
+            raise ValueError(f"parameter {name} must be finite and {rule}, got {value}")
+    return params
+
+
+def _loads(forces, tripod) -> Loads:
+    forces = jnp.zeros((3, 3)) if forces is None else jnp.asarray(forces, dtype=float)
+    tripod = jnp.zeros(3) if tripod is None else jnp.asarray(tripod, dtype=float)
+    if forces.shape[-2:] != (3, 3):
+        raise ValueError(f"forces must have shape (..., 3, 3) (node i, component), got {forces.shape}")
+    if tripod.shape[-1:] != (3,):
+        raise ValueError(f"tripod must have shape (..., 3), got {tripod.shape}")
+    return Loads(forces, tripod)
+
+
+def broadcast_points(points, name, params, forces, tripod):
+    """Points (..., 3) (actuator lengths or poses, called ``name`` in errors), params and loads checked and
+    broadcast to one batch shape, returned with it."""
+    points = jnp.asarray(points, dtype=float)
+    if points.ndim == 0 or points.shape[-1] != 3:
+        raise ValueError(f"{name} must have shape (..., 3), got {points.shape}")
+    params = validate_params(params)
+    params = Params(*(jnp.asarray(v, dtype=float) for v in params))
+    loads = _loads(forces, tripod)
+    shape = jnp.broadcast_shapes(
+        points.shape[:-1], loads.forces.shape[:-2], loads.tripod.shape[:-1], *(jnp.shape(v) for v in params)
+    )
+    points = broadcast_to(points, shape + (3,))
+    params = broadcast_leaves(params, shape, 0)
+    loads = broadcast_leaves(loads, shape, Loads(2, 1))
+    return points, params, loads, shape
+
+
+def solver_options(options: Options | None, **overrides) -> Options:
+    """``options`` (default :class:`Options`) with the overrides that are not None; the criterion checked."""
+    opts = (options or Options())._replace(**{k: v for k, v in overrides.items() if v is not None})
+    if opts.criterion not in ("exact", "paper"):
+        raise ValueError(f"criterion must be 'exact' or 'paper', got {opts.criterion!r}")
+    return opts
+
+
+def _refuse_traced_throw(throw: bool, *trees) -> None:
+    """Under a transformation (jit, grad, vmap) the statuses are only known when the program runs, so
+    ``throw=True`` is refused there with a ValueError instead of being silently ignored."""
+    if throw and not all(_concrete(leaf) for leaf in jax.tree.leaves(trees)):
+        raise ValueError(
+            "throw=True cannot raise inside jax.jit, grad or vmap (the statuses are only known when the program "
+            "runs): use throw=False there and check result.status"
+        )
+
+
+def finish(result: Equilibrium, throw: bool) -> Equilibrium:
+    """With ``throw``, raise RuntimeError naming the first failed point (:func:`_refuse_traced_throw`
+    where the statuses are traced: inputs that are constants of a jitted function)."""
+    _refuse_traced_throw(throw, result.status)
+    if throw:
+        bad = np.asarray(result.status) != Status.CONVERGED
+        if np.any(bad):
+            code = int(np.asarray(result.status).reshape(-1)[np.argmax(bad.reshape(-1))])
+            raise RuntimeError(
+                f"{np.sum(bad)} point(s) failed; first: {Status(code).name.lower()}: {Status(code).message}"
+            )
+    return result
+
+
+def direct_point(rho, params, loads, start, values):
+    """The per-point function of :func:`solve`'s chunk program (also a sweep's: :mod:`tensejax.sweep`)."""
+    # start = rho (no start given) is a path of length zero: the same solve as without u_start, in one program
+    return solve_direct(MODEL, rho, params, loads, from_values(values), start)
+
+
+def _inverse(x, params, loads, values):
+    return solve_inverse(MODEL, x, params, loads, from_values(values))
+
+
+def status_of(e: Equilibrium):
+    """The statuses of a batch's results (the second pass of :func:`tensejax.engine.continuation.map_solves`)."""
+    return e.status
+
+
+def solve(
+    rho,
+    params: Params = Params(),
+    *,
+    forces=None,
+    tripod=None,
+    start=None,
+    criterion: str | None = None,
+    tol: float | None = None,
+    options: Options | None = None,
+    chunk: int = DEFAULT_CHUNK,
+    throw: bool = False,
+) -> Equilibrium:
+    """Direct static problem (Sec. 3.1): the equilibrium for actuator lengths ``rho`` (..., 3).
+
+    forces: (..., 3, 3) forces on C1..C3 (Eq. 13); tripod: (..., 3) force at the tripod apex
+    (Sec. 3.3); gravity from ``params.m`` and ``params.g``. Warm start: the closed form of Sec. 4.1,
+    or with ``start`` (3,) the paper's actuator-path continuation from that configuration. Loads are
+    then ramped by adaptive continuation; ``criterion`` ("exact" or "paper") decides whether loss of
+    stability stops it. Differentiable (forward and reverse) in rho, every Params leaf and the loads.
+    """
+    _refuse_traced_throw(throw, rho, params, forces, tripod, start)  # before tracing the solver
+    rho, params, loads, shape = broadcast_points(rho, "rho", params, forces, tripod)
+    opts = solver_options(options, criterion=criterion, tol=tol)
+    start = broadcast_to(jnp.asarray(rho if start is None else start, dtype=float), rho.shape)
+    result = map_solves(Point(direct_point), (rho, params, loads, start), shape, chunk, opts, status_of)
+    return finish(result, throw)
+
+
+def inverse(
+    x,
+    params: Params = Params(),
+    *,
+    forces=None,
+    tripod=None,
+    criterion: str | None = None,
+    tol: float | None = None,
+    options: Options | None = None,
+    chunk: int = DEFAULT_CHUNK,
+    throw: bool = False,
+) -> Equilibrium:
+    """Inverse static problem (Sec. 3.2): actuator lengths ``rho`` and equilibrium that put the
+    effector at ``x`` (..., 3) under the given loads (Eqs. 14 and 16), warm-started by Eqs. 26-28."""
+    _refuse_traced_throw(throw, x, params, forces, tripod)  # before tracing the solver
+    x, params, loads, shape = broadcast_points(x, "x", params, forces, tripod)
+    opts = solver_options(options, criterion=criterion, tol=tol)
+    return finish(map_solves(Point(_inverse), (x, params, loads), shape, chunk, opts, status_of), throw)
+
+
+def _reattach(inverse, point, params, loads, q, lam, u, eig, ok):
+    theta = detached_unless(ok, (point, params, loads))  # a failed point carries no derivative
+    z = jnp.concatenate([q, lam] + ([u] if inverse else []))
+    z = detached_unless(ok, implicit(MODEL, inverse, jax.lax.stop_gradient(z), theta))  # and none out of it
+    n, m = MODEL.n_q, MODEL.n_constraints
+    q, lam, u = z[:n], z[n : n + m], z[n + m :] if inverse else point
+    _, J = kkt_matrix(MODEL, False, z[: n + m], (u, *theta[1:]))  # the margin again, from the root
+    return q, lam, u, jnp.where(ok, reduced_hessian_min_eig(J[:n, :n], J[n:, :n]), eig)
+
+
+def differentiable(equilibrium: Equilibrium, points, params: Params = Params(), *, forces=None, tripod=None,
+                   inverse: bool = False) -> Equilibrium:  # fmt: skip
+    """Equilibria already solved (by :func:`solve`, or :func:`inverse` with ``inverse=True``, e.g. in the
+    engine's compiled chunks outside a transformation) at ``points`` (their rho, or poses x) under
+    ``params`` and loads, with ``q``, ``lam`` and ``rho`` differentiable again in points, params and loads:
+    the implicit function theorem at each equilibrium (Eq. 14; Eq. 16 for the inverse problem), one
+    linearisation per point under ``grad`` or ``jvp`` and none of the continuation; and
+    ``min_reduced_hessian_eig`` from the root's KKT matrix (a program that does not use it drops it). The
+    other fields carry no derivative; points whose status is not CONVERGED carry none at all."""
+    points, params, loads, shape = broadcast_points(points, "points", params, forces, tripod)
+    e, ok = equilibrium, equilibrium.status == Status.CONVERGED
+    args = (points, params, loads, e.q, e.lam, e.rho, e.min_reduced_hessian_eig, ok)
+    q, lam, rho, eig = map_points(Point(_reattach, (inverse,)), args, shape)
+    return e._replace(q=q, lam=lam, rho=rho, min_reduced_hessian_eig=eig)

@@ -1,0 +1,115 @@
+"""Analyses of a prepared structure (:mod:`tensejax.tensegrity`) beyond one equilibrium: the allowable set
+of forces at a node (Sec. 3.3, Eq. 17), the workspace over a grid of inputs, the small vibrations about
+its equilibria. Each is one batch of the structure's solves (:func:`tensejax.tensegrity.solve`).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..engine.batch import DEFAULT_CHUNK, Point, map_points
+from ..engine.solution import Status
+from ..models import nodal
+from . import loads, tensegrity, vibrations
+from .tensegrity import Tensegrity
+
+
+def allowable_forces(
+    t: Tensegrity,
+    node: str,
+    inputs=None,
+    *,
+    v1=None,
+    v2=None,
+    n_v1: int = 24,
+    n_v2: int = 12,
+    criterion: str = "exact",
+    f_max: float = 10.0,
+    resolution: float = 1e-3,
+    chunk: int = DEFAULT_CHUNK,
+) -> loads.AllowableForces:
+    """The allowable set of forces at ``node`` (Sec. 3.3, for any structure) at one configuration:
+    for each direction (v1, v2) of Eq. 17, the largest magnitude (in force units, up to ``f_max``)
+    with an admissible, continuously evolving stable equilibrium, on top of the described loads
+    and gravity. One batched continuation of the force from 0 to f_max per direction; it stops in
+    (t, t + dt) f_max with dt < 2 min_increment, so the limit is bracketed to ``resolution``."""
+    tensegrity.require_reference(t)
+    loads.validate_search(criterion, f_max, resolution)
+    k = t.structure.node(node)
+    v1, v2, d = loads.direction_grid(v1, v2, n_v1, n_v2)
+    u = np.broadcast_to(np.asarray(tensegrity.inputs_of(t, inputs)), (len(d), len(t.inputs)))
+    f = np.broadcast_to(np.asarray(t.loads), (len(d),) + t.loads.shape).copy()
+    f[:, k] += f_max * d
+    opts = loads.continuation_options(criterion, f_max, resolution)
+    e = tensegrity.solve(t, u, loads=f, options=opts, chunk=chunk)
+    status = loads.admitted(e.status, criterion).reshape(len(v1), len(v2))
+    t_max = np.where(status == Status.CONVERGED, 1.0, np.asarray(e.equilibrium.load_factor).reshape(status.shape))
+    return loads.AllowableForces(v1, v2, t_max * f_max, status, criterion, resolution, f_max)
+
+
+class WorkspaceMap(NamedTuple):
+    """Equilibria over a grid of inputs: ``axes`` name -> grid values of each varied input (the others
+    stay as described); every field of ``equilibrium`` has the grid's shape (one axis per varied
+    input, in the order given); ``inside`` where the status is CONVERGED (a stable, admissible
+    equilibrium): the workspace."""
+
+    axes: dict
+    equilibrium: tensegrity.StructureEquilibrium
+    inside: np.ndarray
+
+
+def workspace_map(t: Tensegrity, axes: dict, *, params=None, loads=None, criterion: str | None = None) -> WorkspaceMap:
+    """Batched solves over the grid spanned by ``axes`` (input name -> 1-D values): the workspace of
+    the structure under its parameters and loads, with the effector point and a status per point."""
+    values = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in axes.items()}
+    if not values or any(v.ndim != 1 or v.size == 0 for v in values.values()):
+        raise ValueError("axes must map input names to non-empty 1-D arrays of values")
+    grids = np.meshgrid(*values.values(), indexing="ij")
+    e = tensegrity.solve(t, dict(zip(values, grids, strict=True)), params=params, loads=loads, criterion=criterion)
+    return WorkspaceMap(values, e, np.asarray(e.status) == Status.CONVERGED)
+
+
+def _modes(model, q, lam, u, p, f, rods):
+    mass = lambda q, u, p: nodal.mass_matrix(model.data, u, p, rods)  # noqa: E731
+    return vibrations.natural_modes(model, mass, q, lam, u, p, f)
+
+
+def modes(
+    t: Tensegrity, inputs=None, *, params=None, loads=None, rod_masses=None, criterion: str | None = None
+) -> vibrations.Modes:
+    """Small vibrations of a structure about its equilibria at ``inputs`` (as :func:`solve`): natural
+    frequencies and mode shapes (in q) from Z^T H Z v = omega^2 Z^T M Z v on the tangent space of the
+    bars and cables (:func:`tensejax.vibrations.natural_modes`), M from the node masses and, with
+    ``rod_masses`` (member name -> mass), members as uniform thin rods. M must be positive definite on
+    the tangent space (every moving node carries mass or is carried by a massive rod): elsewhere the
+    frequencies are NaN and the status INVALID_INPUT."""
+    rods = np.zeros(t.bucket.members)
+    for name, m in (rod_masses or {}).items():
+        if not (np.isfinite(m) and m >= 0):
+            raise ValueError(f"rod mass of member {name!r} must be a finite mass >= 0, got {m}")
+        rods[t.structure.member(name)] = m
+    eq = tensegrity.solve(t, inputs, params=params, loads=loads, criterion=criterion)
+    e = eq.equilibrium
+    u, p, f, shape = tensegrity.broadcast(t, e.rho, params, tensegrity.node_loads(t, loads))
+    lay = t.layout
+    rods = np.broadcast_to(rods, shape + rods.shape)
+    args = (lay.pad_q(e.q), lay.pad_lam(e.lam), e.rho, lay.pad_params(p), lay.pad_loads(f), rods)
+    w2, shapes = map_points(Point(_modes), args, shape, tensegrity.chunk_of(t, DEFAULT_CHUNK), shared=(t.model,))
+    k = lay.n_q - len(lay.constraints)  # the structure's own modes come first
+    w2, shapes = w2[..., :k], shapes[..., :k, lay.coordinates]
+    ok = e.status == Status.CONVERGED
+    massive = jnp.all(jnp.isfinite(w2), axis=-1)
+    stable = ok & massive & jnp.all(w2 > 0, axis=-1)
+    omega = jnp.where(stable[..., None], jnp.sqrt(jnp.where(stable[..., None], w2, 1.0)), jnp.nan)
+    status = jnp.where(ok & ~massive, Status.INVALID_INPUT, jnp.where(ok & ~stable, Status.UNSTABLE, e.status))
+    return vibrations.Modes(
+        jnp.where(ok[..., None], w2, jnp.nan),
+        omega,
+        omega / (2 * np.pi),
+        jnp.where(stable[..., None, None], shapes, jnp.nan),
+        status.astype(jnp.int32),
+        e,
+    )

@@ -1,0 +1,435 @@
+"""Any described structure prepared for analysis, and its equilibria: direct and inverse statics,
+compliance and stiffness at any node, equilibria relaxed from many drawings. Batched and differentiable
+like the 3-PUPS front end (:mod:`tensejax.analyses.statics`), on the nodal model (:mod:`tensejax.models.nodal`);
+:mod:`tensejax.analyses` builds the allowable forces, workspace maps and vibrations on them.
+
+``prepare(structure)`` finds the reference equilibrium from the drawing (:func:`tensejax.engine.relax.relax`);
+every other solve follows the straight path of the inputs, parameters and loads (the paper's
+actuator-path continuation, Sec. 3.1) from there or, for a batch, from the equilibrium at the nearest
+node of a lattice of inputs around it (:func:`starts`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..engine.batch import (
+    DEFAULT_CHUNK,
+    RUNNERS,
+    SMALL_CHUNKS,
+    Point,
+    broadcast_leaves,
+    broadcast_to,
+    jit,
+    map_points,
+    memory_available,
+)
+from ..engine.continuation import Options, from_values, map_solves, option_values
+from ..engine.equilibrium import detached_unless, solve_direct, solve_inverse
+from ..engine.kkt import actuator_force, kkt_residual, reduced_hessian_min_eig
+from ..engine.model import Model
+from ..engine.relax import relax
+from ..engine.solution import Equilibrium, Status
+from ..models import nodal
+from ..models.nodal import StructureParams
+from ..structures import description
+from .statics import finish, solver_options
+from .stiffness import Compliance, node_response
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Tensegrity:
+    """A structure ready for analysis: its layout in its size bucket (:class:`~tensejax.models.nodal.Bucket`),
+    its engine model (the bucket's kind and the structure's arrays, the reference equilibrium among them) and
+    the reference equilibrium ``z_ref = (q, lambda)`` at the described inputs, parameters and loads, in the
+    structure's own coordinates and constraints (``status`` says whether it was found)."""
+
+    structure: description.Structure
+    layout: nodal.Layout
+    model: Model
+    params: StructureParams
+    loads: jax.Array
+    inputs: jax.Array
+    z_ref: jax.Array
+    status: int
+    residual: float
+
+    @property
+    def bucket(self) -> nodal.Bucket:
+        return self.layout.bucket
+
+    @property
+    def nodes_ref(self) -> np.ndarray:
+        """The node positions (N, 3) of the reference equilibrium."""
+        d = self.model.data
+        return np.asarray(nodal.positions(d, d.q_ref))[: len(self.structure.node_names)]
+
+    @property
+    def x_ref(self) -> jax.Array:
+        d = self.model.data
+        return nodal.output(d, d.q_ref, self.inputs, d.params_ref)
+
+
+StructureEquilibrium = Equilibrium
+"""A structure's equilibria are :class:`~tensejax.engine.solution.Equilibrium` (the name kept): ``nodes``
+(..., N, 3), ``member_length`` and ``member_force`` (..., M) in member order, ``output``, ``inputs`` and the
+rest."""
+
+
+def _scales(s: description.Structure) -> np.ndarray:
+    """The mean member length and the mean spring stiffness: the scales of the relaxation's tolerances."""
+    lengths = [np.linalg.norm(s.positions[m.j] - s.positions[m.i]) for m in s.members]
+    k = [m.stiffness for m in s.members if m.type == "spring" and not isinstance(m.stiffness, str)]
+    return np.array([np.mean(lengths), np.mean(k) if k else 1.0])
+
+
+@jit
+def _relax(model, q0, u, params, loads, scales, values):
+    # the structure, its scales and the options as data: one program for every structure of a bucket
+    return relax(model, q0, u, params, loads, ell=scales[0], k=scales[1], opts=from_values(values))
+
+
+def prepare(s, *, options: Options | None = None, bucket=None) -> Tensegrity:
+    """Build the nodal model of ``s`` (a :class:`~tensejax.structure.Structure`, a description dict
+    or a path to a JSON file) and find its reference equilibrium from the drawing. ``bucket``: the sizes
+    to pad it to (a :class:`~tensejax.models.nodal.Bucket`; default the smallest that holds it,
+    :func:`~tensejax.models.nodal.bucket_of`): every structure of a bucket shares its compiled programs.
+    An equal description with equal options gives the same prepared structure (the last eight are kept)."""
+    if not isinstance(s, description.Structure):
+        s = description.from_dict(s) if isinstance(s, dict) else description.load(s)
+    return _prepared(json.dumps(s.to_dict()), options or Options(), None if bucket is None else tuple(bucket))
+
+
+@functools.lru_cache(maxsize=8)
+def _prepared(text: str, opts: Options, bucket) -> Tensegrity:
+    s = description.from_dict(json.loads(text))
+    lay = nodal.layout(s, bucket)
+    params, loads, u = nodal.params_of(s), jnp.asarray(s.loads, dtype=float), nodal.inputs_of(s)
+    n, P = lay.bucket.coordinates, lay.pinned
+    r = _relax(
+        nodal.model(lay), np.zeros(n), u, lay.pad_params(params), lay.pad_loads(loads),
+        _scales(s), option_values(opts),
+    )  # fmt: skip
+    z = np.asarray(r.z)
+    return Tensegrity(
+        structure=s,
+        layout=lay,
+        model=nodal.model(lay, q_ref=z[:n]),
+        params=params,
+        loads=loads,
+        inputs=u,
+        z_ref=jnp.asarray(np.concatenate([z[lay.coordinates], z[n + P :]])),
+        status=int(r.status),
+        residual=float(r.residual),
+    )
+
+
+def inputs_of(t: Tensegrity, inputs) -> jax.Array:
+    """Inputs as an array (..., n_inputs) from None (the described ones), a dict name -> value(s) (the
+    others stay as described) or an array."""
+    names = t.structure.input_names
+    if inputs is None:
+        return t.inputs
+    if isinstance(inputs, dict):
+        unknown = set(inputs) - set(names)
+        if unknown:
+            raise ValueError(f"unknown input {sorted(unknown)[0]!r} (inputs: {', '.join(names) or 'none'})")
+        if not inputs:
+            return t.inputs
+        values = [jnp.asarray(inputs.get(n, t.inputs[k]), dtype=float) for k, n in enumerate(names)]
+        shape = jnp.broadcast_shapes(*(v.shape for v in values))
+        return jnp.stack([jnp.broadcast_to(v, shape) for v in values], axis=-1)
+    u = jnp.asarray(inputs, dtype=float)
+    if u.ndim == 0 or u.shape[-1] != len(names):
+        raise ValueError(f"inputs must have shape (..., {len(names)}) ({', '.join(names)}), got {u.shape}")
+    return u
+
+
+def node_loads(t: Tensegrity, loads) -> jax.Array:
+    """Node loads (..., N, 3) from None (the described ones), a dict node -> [fx, fy, fz] (replacing
+    the described loads) or an array."""
+    if loads is None:
+        return t.loads
+    if isinstance(loads, dict):
+        f = np.zeros_like(np.asarray(t.loads))
+        for name, v in loads.items():
+            f[t.structure.node(name)] = np.asarray(v, dtype=float)
+        return jnp.asarray(f)
+    f = jnp.asarray(loads, dtype=float)
+    if f.shape[-2:] != t.loads.shape:
+        raise ValueError(f"loads must have shape (..., {t.loads.shape[0]}, 3), got {f.shape}")
+    return f
+
+
+def broadcast(t: Tensegrity, u, params, loads):
+    """Inputs (..., n_inputs), params (None: the described ones) and node loads (..., N, 3) broadcast to
+    one batch shape, returned with it."""
+    params = t.params if params is None else StructureParams(*(jnp.asarray(v, dtype=float) for v in params))
+    shape = jnp.broadcast_shapes(
+        u.shape[:-1],
+        loads.shape[:-2],
+        *(jnp.shape(a)[: jnp.ndim(a) - jnp.ndim(b)] for a, b in zip(params, t.params, strict=True)),
+    )
+    params = broadcast_leaves(params, shape, StructureParams(*(jnp.ndim(b) for b in t.params)))
+    return broadcast_to(u, shape + u.shape[-1:]), params, broadcast_to(loads, shape + loads.shape[-2:]), shape
+
+
+#: bytes that one point of a structure's solve program holds per squared unknown of its KKT system (n_z^2):
+#: 12 to 17 floats measured (``Compiled.memory_analysis``, benchmarks/memory.py), with room to spare
+LANE_BYTES = 8 * 24
+
+
+def lane_bytes(t: Tensegrity) -> int:
+    """The memory one point of ``t``'s solve program holds: :data:`LANE_BYTES` per squared unknown."""
+    return LANE_BYTES * (t.model.n_q + t.model.n_constraints) ** 2
+
+
+def chunk_of(t: Tensegrity, chunk: int) -> int:
+    """The points per chunk of ``t``'s programs: ``chunk``, or fewer (a size of
+    :data:`~tensejax.engine.batch.SMALL_CHUNKS`) where the chunks that run at once
+    (:data:`~tensejax.engine.batch.RUNNERS`) would hold more than half the memory available. ValueError where
+    not even one point fits."""
+    budget = memory_available() // (2 * RUNNERS)
+    need = lane_bytes(t)
+    if not budget or need * chunk <= budget:
+        return chunk
+    if need > budget:
+        n_z = t.model.n_q + t.model.n_constraints
+        raise ValueError(
+            f"structure {t.structure.name!r} ({n_z} unknowns in its bucket) needs about {need / 2**30:.2f} GiB per "
+            f"equilibrium, more than the {budget / 2**30:.2f} GiB of memory available to it"
+        )
+    return max(c for c in (1, *SMALL_CHUNKS) if c * need <= budget)
+
+
+def _point(inverse, model, target, p, f, u0, q0, values):
+    """One point's equilibrium (padded to the bucket); the direct problem starts from the equilibrium q0 of
+    the reference problem at inputs u0 (:func:`starts`), the inverse one from the reference's output."""
+    opts, d = from_values(values), model.data
+    if inverse:
+        return solve_inverse(model, target, p, f, opts, x_start=nodal.output(d, d.q_ref, d.u_ref, d.params_ref))
+    return solve_direct(model, target, p, f, opts, u_start=u0, q_start=q0)
+
+
+def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, start=None):
+    """The structure's solves at ``target`` (inputs, or outputs with ``inverse``) under the user's params and
+    node loads, in the model's padded form (:func:`_result` reads them)."""
+    shape = target.shape[:-1]
+    u0, q0 = _reference_starts(t, shape) if start is None else start
+    args = (target, t.layout.pad_params(params), t.layout.pad_loads(loads), u0, q0)
+    point = Point(_point, (inverse,))
+    return map_solves(point, args, shape, chunk_of(t, chunk), opts, lambda e: e.status, shared=(t.model,))
+
+
+def _reference_starts(t: Tensegrity, shape):
+    q = t.model.data.q_ref
+    return broadcast_to(t.inputs, shape + t.inputs.shape), broadcast_to(q, shape + q.shape)
+
+
+ANCHOR_SPACING = 0.0625
+"""Default spacing of the anchor lattice of :func:`starts`, relative to each reference input."""
+
+
+def starts(t: Tensegrity, u, opts: Options, chunk: int = DEFAULT_CHUNK, spacing: float | None = ANCHOR_SPACING):
+    """Where the continuation of each point of a batch of inputs u (..., n_inputs) starts: (u0, q0), an
+    equilibrium q0 of the reference problem (the described parameters and loads) at inputs u0.
+
+    The inputs are rounded to the nearest node of a lattice through the reference inputs, of spacing
+    ``spacing`` times each reference input (``spacing`` itself where that input is 0). A point whose
+    node is the reference, or that lies on its node (to 1e-6 of the spacing, as the points of a grid
+    aligned with the lattice do), starts at the reference; the others start from the equilibrium at
+    their node (an *anchor*), which is solved first, once per node, by continuation from the reference.
+    Each point's path is then reference -> its node -> its inputs: a function of its own inputs only,
+    whatever else the batch holds, and short, so that most points need one increment. An anchor that
+    fails sends its points back to the reference (the straight path). ``spacing=None``: every point starts at the
+    reference. Under a transformation (jit, grad, vmap of traced inputs) the nodes are unknown until the
+    program runs, so every point starts at the reference; where the equilibrium branch is unique, both
+    paths reach the same equilibrium (to the tolerance)."""
+    shape = u.shape[:-1]
+    u0, q0 = _reference_starts(t, shape)
+    if spacing is None or not t.inputs.size or isinstance(u, jax.core.Tracer) or not u.size:
+        return u0, q0
+    if not (np.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"anchor spacing must be finite and > 0 (or None), got {spacing}")
+    ref = np.asarray(t.inputs)
+    h = spacing * np.where(ref != 0, np.abs(ref), 1.0)
+    flat = np.asarray(u).reshape(-1, ref.size)
+    offset = np.where(np.isfinite(flat), (flat - ref) / h, 0.0)
+    node = np.rint(offset)
+    # a point on its node (to 1e-6 of the spacing) gains nothing from an anchor: the straight path
+    node[np.all(np.abs(offset - node) <= 1e-6, axis=1)] = 0.0
+    nodes, which = np.unique(node, axis=0, return_inverse=True)
+    far = np.flatnonzero(np.any(nodes != 0, axis=1))
+    if not far.size:
+        return u0, q0
+    at = ref + nodes[far] * h
+    on_device = jax.device_put(at)  # (jnp.asarray would compile a program for each new shape)
+    e = _batched(t, on_device, *broadcast(t, on_device, None, t.loads)[1:3], opts, chunk, False)
+    found = (np.asarray(e.status) == Status.CONVERGED)[:, None]
+    table_u = np.broadcast_to(ref, nodes.shape).copy()
+    table_q = np.broadcast_to(t.model.data.q_ref, (len(nodes), t.model.n_q)).copy()
+    table_u[far] = np.where(found, at, ref)
+    table_q[far] = np.where(found, np.asarray(e.q), table_q[far])
+    which = which.reshape(-1)
+    return jax.device_put((table_u[which].reshape(u0.shape), table_q[which].reshape(q0.shape)))
+
+
+def _response(model, nodes, q, lam, u, p, f, ok):
+    """The compliance of ``nodes`` (node indices; 3n x 3n, :func:`tensejax.stiffness.node_response`) at one
+    equilibrium (q, lam); NaN (and no derivative) unless ``ok``."""
+    node_map = lambda q, u: nodal.positions(model.data, q)[nodes].reshape(-1)  # noqa: E731
+    return jnp.where(ok, node_response(model, node_map, q, lam, u, *detached_unless(ok, (p, f))), jnp.nan)
+
+
+def _result(t: Tensegrity, e: Equilibrium) -> Equilibrium:
+    """The structure's own entries of a padded solve's equilibrium ``e``."""
+    return t.layout.unpad(e)
+
+
+def require_reference(t: Tensegrity) -> None:
+    """Refuse (ValueError) to analyse a structure whose reference equilibrium was not found."""
+    if t.status != Status.CONVERGED:
+        raise ValueError(
+            f"structure {t.structure.name!r}: no stable equilibrium found from the drawing "
+            f"({Status(t.status).name.lower()}: {Status(t.status).message}); redraw it closer to one"
+        )
+
+
+def solve(
+    t: Tensegrity,
+    inputs=None,
+    *,
+    params: StructureParams | None = None,
+    loads=None,
+    criterion: str | None = None,
+    tol: float | None = None,
+    options: Options | None = None,
+    chunk: int = DEFAULT_CHUNK,
+    throw: bool = False,
+    anchor_spacing: float | None = ANCHOR_SPACING,
+) -> StructureEquilibrium:
+    """The equilibria of structure ``t`` at ``inputs`` (..., n_inputs) or a dict name -> value(s),
+    under ``params`` (a :class:`StructureParams`, default the described ones) and node ``loads``
+    (..., N, 3) or a dict node -> force (default the described ones). Any leading batch shape;
+    a status per point. Each point's continuation starts from the anchor of its inputs
+    (:func:`starts`, ``anchor_spacing``). Differentiable (forward and reverse) in inputs, every params
+    leaf and loads."""
+    require_reference(t)
+    u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
+    opts = solver_options(options, criterion=criterion, tol=tol)
+    e = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk, anchor_spacing))
+    return finish(_result(t, e), throw)
+
+
+def inverse(
+    t: Tensegrity,
+    x,
+    *,
+    params: StructureParams | None = None,
+    loads=None,
+    criterion: str | None = None,
+    tol: float | None = None,
+    options: Options | None = None,
+    chunk: int = DEFAULT_CHUNK,
+    throw: bool = False,
+) -> StructureEquilibrium:
+    """Inverse statics (Sec. 3.2, Eq. 16): the inputs and equilibria that put the output point at
+    ``x`` (..., 3), by continuation of the output along the straight path from the reference. Needs
+    as many inputs as output coordinates (3)."""
+    require_reference(t)
+    if len(t.structure.inputs) != 3:
+        raise ValueError(
+            f"inverse statics needs 3 inputs (one per output coordinate); {t.structure.name!r} has "
+            f"{len(t.structure.inputs)}"
+        )
+    x = jnp.asarray(x, dtype=float)
+    if x.ndim == 0 or x.shape[-1] != 3:
+        raise ValueError(f"x must have shape (..., 3), got {x.shape}")
+    x, params, loads, _ = broadcast(t, x, params, node_loads(t, loads))
+    e = _batched(t, x, params, loads, solver_options(options, criterion=criterion, tol=tol), chunk, True)
+    return finish(_result(t, e), throw)
+
+
+NodeCompliance = Compliance
+"""A structure's compliance is a :class:`~tensejax.analyses.stiffness.Compliance` (the name kept): ``full``
+(..., 3n, 3n) = dx/df of the n requested nodes stacked, ``blocks`` (..., n, 3, 3) each node's own block, NaN
+unless the equilibrium's ``status`` (...,) is CONVERGED."""
+
+
+def compliance(
+    t: Tensegrity,
+    nodes,
+    inputs=None,
+    *,
+    params=None,
+    loads=None,
+    options: Options | None = None,
+    chunk: int = DEFAULT_CHUNK,
+) -> NodeCompliance:
+    """Exact compliance at ``nodes`` (a node name or a list of them) of the equilibria at ``inputs``
+    (as :func:`solve`): G J^-1 [G^T; 0] with J the KKT matrix and G = dx_nodes/dq, one factorisation
+    per point for every node and direction, as the 3-PUPS's (Sec. 3.4). Stiffness along a unit
+    direction d at node i is 1 / (d^T C_ii d)."""
+    require_reference(t)
+    names = [nodes] if isinstance(nodes, str) else list(nodes)
+    index = np.array([t.structure.node(n) for n in names], dtype=np.int32)
+    u, params, loads, shape = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
+    # the structure's solve program, then one small program for the response (none of the continuation)
+    opts = solver_options(options)
+    e = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk))
+    padded = (t.layout.pad_params(params), t.layout.pad_loads(loads))
+    args = (e.q, e.lam, e.rho, *padded, e.status == Status.CONVERGED)
+    c = map_points(Point(_response), args, shape, chunk_of(t, chunk), shared=(t.model, index))
+    blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)
+    return Compliance(c, blocks, _result(t, e), e.status)
+
+
+def _relaxed(opts, model, scales, q0):
+    """One drawing (q0, the displacement from the described one) relaxed to an equilibrium at the described
+    inputs, parameters and loads (padded to the bucket)."""
+    d = model.data
+    n, theta = model.n_q, (d.u_ref, d.params_ref, d.loads_ref)
+    r = relax(model, q0, *theta, ell=scales[0], k=scales[1], opts=opts)
+    q, lam = r.z[:n], r.z[n:]
+    J = jax.jacfwd(kkt_residual, argnums=2)(model, False, r.z, theta)
+    force = actuator_force(model, q, lam, *theta)
+    info = model.describe(q, lam, d.u_ref, d.params_ref, force)
+    return Equilibrium(
+        x=model.output(q, d.u_ref, d.params_ref),
+        q=q,
+        lam=lam,
+        rho=d.u_ref,
+        nodes=info.nodes,
+        cable_tension=info.cable_tension,
+        actuator_force=force,
+        spring_length=info.spring_length,
+        member_length=info.member_length,
+        member_force=info.member_force,
+        residual=r.residual,
+        iterations=r.iterations,
+        min_reduced_hessian_eig=reduced_hessian_min_eig(J[:n, :n], J[n:, :n], d.padded),
+        stable=r.status == Status.CONVERGED,
+        status=r.status,
+        load_factor=jnp.ones(()),
+    )
+
+
+def from_drawings(t: Tensegrity, positions, *, options: Options | None = None) -> Equilibrium:
+    """Equilibria found from many drawings of the same structure in one batch: ``positions``
+    (..., N, 3) are projected onto each node's support (a fixed node stays, a line or plane node moves
+    along it) and relaxed (:func:`tensejax.engine.relax.relax`) at the described inputs, parameters and
+    loads. Where no equilibrium is near, the status says so."""
+    s = t.structure
+    x = jnp.asarray(positions, dtype=float)
+    if x.shape[-2:] != s.positions.shape:
+        raise ValueError(f"positions must have shape (..., {len(s.node_names)}, 3), got {x.shape}")
+    q0 = nodal.project(t.model.data, np.asarray(x - s.positions))
+    point = Point(_relaxed, (options or Options(),))
+    e = map_points(point, (q0,), q0.shape[:-1], chunk_of(t, DEFAULT_CHUNK), shared=(t.model, _scales(s)))
+    return _result(t, e)

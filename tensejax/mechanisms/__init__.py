@@ -1,1 +1,0 @@
-"""Mechanism models: pure energy, constraint and output functions that the engine solves."""

@@ -1,0 +1,477 @@
+"""The nodal model of any described structure (:mod:`tensejax.structure`): free nodal coordinates,
+bars and cables as length constraints, springs, gravity and node loads in the energy.
+
+Node ``k`` sits at ``x_k = p_k + B_k q_k``, ``p_k`` its drawn position and ``B_k`` empty (fixed), one
+direction (line), two orthonormal vectors spanning the plane (plane) or the identity (free); ``q`` stacks
+the ``q_k``. With member vector ``d = x_j - x_i`` and length ``l = |d|``:
+
+    U = sum_springs 1/2 k s^2 - sum_k m_k g^T x_k - sum_k f_k^T x_k,   s = l - l0  (max(l - l0, 0) if tension-only)
+    phi_c = |d_c|^2 - ell_c^2 for every bar and cable c                          (as Eq. 10 for the 3-PUPS)
+
+A bar or cable's force (tension positive) is ``2 lambda ell``; a spring's ``k s``. A tension-only spring's
+energy is C1 at ``l = l0`` and its Hessian jumps there: Newton uses the one-sided Hessian of the side the
+iterate is on (no smoothing), which converges once the iterates stay on one side, as they do unless the
+equilibrium sits exactly at the kink.
+
+**A structure is data.** Everything above enters the model's functions as arrays (:class:`Data`): drawn
+positions, support bases, member ends, kinds and flags, every number, and the reference problem. Their
+shapes are rounded up to a :class:`Bucket` with inert, exact padding, so that one compiled program serves
+every structure of a bucket:
+
+- padded nodes sit at the origin with no coordinate, mass or load; padded springs and members join no
+  node (zero rows of the incidence matrices) and have zero stiffness (no energy, no force);
+- a padded constraint ``c`` pins a padded coordinate, ``phi_c = q_c``: the constraints are ordered padded
+  first, so padded constraint c pins coordinate c, and its multiplier is 0 at every equilibrium (the
+  KKT matrix holds the block [[1, 1], [1, 0]] for the pair, decoupled from the rest);
+- every padded coordinate has the energy q^2 / 2 and no load, so it stays 0; those not pinned are
+  directions of the tangent space, decoupled with curvature 1, which the eigenvalue tests set aside
+  (:meth:`~tensejax.engine.model.Model.padded`).
+
+The coordinates are ordered [pinned padding, the structure's own, free padding], the multipliers
+[padding, the structure's own]: every elimination of the engine (LU, Householder bases, symmetric pivots)
+then meets the padding as exact, separate blocks.
+
+The reference problem is the described one (its inputs, parameters and loads); its equilibrium comes
+from the drawing by :func:`tensejax.engine.relax.relax`, and every other input, parameter or load is reached
+from it by continuation (:func:`tensejax.engine.equilibrium.solve_direct` with ``u_start``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..engine.model import Description, Kind, Model
+from ..engine.solution import Status
+from ..structures.description import Structure
+
+
+class StructureParams(NamedTuple):
+    """Every numeric field of a structure, differentiable: spring ``stiffness`` and ``rest_length``
+    (springs in member order), ``length`` of bars and cables (in member order), node ``mass``,
+    ``gravity`` (3,). Entries driven by an input hold its reference value and are ignored."""
+
+    stiffness: jax.Array
+    rest_length: jax.Array
+    length: jax.Array
+    mass: jax.Array
+    gravity: jax.Array
+
+
+def support_basis(kind: str, direction) -> np.ndarray:
+    """B_k (3 x d_k): the directions in which a node may move."""
+    if kind == "fixed":
+        return np.zeros((3, 0))
+    if kind == "free":
+        return np.eye(3)
+    d = np.asarray(direction, dtype=float)
+    if kind == "line":
+        return d[:, None]
+    # plane: two orthonormal vectors perpendicular to the normal d
+    helper = np.eye(3)[np.argmin(np.abs(d))]
+    e1 = np.cross(d, helper)
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(d, e1)], axis=1)
+
+
+def size_step(n: int) -> int:
+    """The smallest size of the ladder 4, 6, 8, 12, 16, 24, ... (powers of two and their halfway points) that
+    holds n: padding costs at most half again. The sizes of the KKT system (coordinates, constraints), whose
+    factorisation costs their cube."""
+    k = 4
+    while k < n:
+        k = k * 3 // 2 if k & (k - 1) == 0 else k * 4 // 3
+    return k
+
+
+def cheap_step(n: int) -> int:
+    """The smallest power of two, at least 16, that holds n: the sizes that cost linearly (nodes, springs), where
+    coarse steps let more structures share a bucket."""
+    return max(16, 1 << max(n - 1, 0).bit_length())
+
+
+class Bucket(NamedTuple):
+    """The sizes a structure is padded to: nodes, free ``coordinates``, ``constraints`` (bars and cables),
+    springs, members (the springs' and the constraints' sizes together), and its ``inputs`` (exact, not
+    padded). One compiled program per bucket."""
+
+    nodes: int
+    coordinates: int
+    constraints: int
+    springs: int
+    members: int
+    inputs: int
+
+
+def bucket_of(s: Structure) -> Bucket:
+    """The smallest :class:`Bucket` of ``s``: coordinates and constraints on the ladder of :func:`size_step`,
+    nodes and springs on that of :func:`cheap_step`."""
+    n_q = sum(support_basis(kind, d).shape[1] for kind, d in s.supports)
+    springs = sum(m.type == "spring" for m in s.members)
+    constraints = size_step(len(s.members) - springs)
+    pinned = constraints - (len(s.members) - springs)
+    return Bucket(
+        nodes=cheap_step(len(s.node_names)),
+        coordinates=size_step(n_q + pinned),
+        constraints=constraints,
+        springs=cheap_step(springs),
+        members=cheap_step(springs) + constraints,
+        inputs=len(s.inputs),
+    )
+
+
+class Data(NamedTuple):
+    """A structure as the arrays its model reads (module docstring), padded to its bucket: node ``positions``
+    (N, 3) and the coordinate map ``T`` (3N, n_q), x = p + T q (the bases B_k in the rows of node k);
+    ``padded`` (n_q,), 1 for padding coordinates; springs: incidence ``springs`` (S, N) (d = x_j - x_i as
+    its row times x), ``tension_only``; constraints: incidence ``constraints`` (C, N), ``cable``,
+    ``compression_only``, ``pinned`` (1 for padding); every member's incidence ``members`` (M, N), and where
+    springs and constraints sit in member order (``spring_member``, ``constraint_member``; M for padding);
+    ``src``, a :class:`StructureParams` of the input index that drives each entry (-1: none); ``output``
+    (N,), the weights of the effector point; the reference problem ``q_ref``, ``u_ref``, ``params_ref`` and
+    ``loads_ref``. Dense matrices: the dense linear algebra of the engine needs no less."""
+
+    positions: jax.Array
+    T: jax.Array
+    padded: jax.Array
+    springs: jax.Array
+    tension_only: jax.Array
+    constraints: jax.Array
+    cable: jax.Array
+    compression_only: jax.Array
+    pinned: jax.Array
+    members: jax.Array
+    spring_member: jax.Array
+    constraint_member: jax.Array
+    src: StructureParams
+    output: jax.Array
+    q_ref: jax.Array
+    u_ref: jax.Array
+    params_ref: StructureParams
+    loads_ref: jax.Array
+
+
+def _pad_to(a, n: int, value=0, front: bool = False):
+    """``a`` padded along its first axis to n entries of ``value`` (before its own with ``front``)."""
+    xp = np if isinstance(a, np.ndarray) else jnp
+    extra = n - a.shape[0]
+    fill = xp.full((extra,) + a.shape[1:], value, dtype=a.dtype)
+    return xp.concatenate([fill, a] if front else [a, fill])
+
+
+def _xp(tree):
+    """jax.numpy where ``tree`` holds a traced array, else numpy: padding on the host costs no compilation
+    (an eager jnp.pad compiles a program for each new batch shape)."""
+    return jnp if any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(tree)) else np
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Layout:
+    """Where a structure's own entries sit in its padded arrays (static, numpy), and the padding and
+    unpadding of what the user gives and reads: ``pinned`` padding coordinates and constraints first, then
+    the structure's ``n_q`` coordinates and its constraints."""
+
+    structure: Structure
+    bucket: Bucket
+    n_q: int  # the structure's own free coordinates
+    pinned: int  # padding constraints, each pinning a padding coordinate (the first ones)
+    springs: np.ndarray  # member indices of the springs
+    constraints: np.ndarray  # member indices of bars and cables
+
+    @property
+    def coordinates(self) -> slice:
+        """The structure's own coordinates in the padded q."""
+        return slice(self.pinned, self.pinned + self.n_q)
+
+    def pad_params(self, p: StructureParams) -> StructureParams:
+        """User parameters (any leading batch axes) padded to the bucket with zeros, the padding constraints
+        first."""
+        b, xp = self.bucket, _xp(p)
+
+        def pad(a, n, front=False):
+            a = xp.asarray(a, dtype=float)
+            width = [(0, 0)] * (a.ndim - 1) + [(n - a.shape[-1], 0) if front else (0, n - a.shape[-1])]
+            return xp.pad(a, width)
+
+        return StructureParams(
+            stiffness=pad(p.stiffness, b.springs),
+            rest_length=pad(p.rest_length, b.springs),
+            length=pad(p.length, b.constraints, front=True),
+            mass=pad(p.mass, b.nodes),
+            gravity=xp.asarray(p.gravity, dtype=float),
+        )
+
+    def pad_loads(self, f):
+        """Node loads (..., N, 3) padded to (..., nodes, 3) with zeros."""
+        xp = _xp(f)
+        f = xp.asarray(f, dtype=float)
+        return xp.pad(f, [(0, 0)] * (f.ndim - 2) + [(0, self.bucket.nodes - f.shape[-2]), (0, 0)])
+
+    def unpad(self, e):
+        """An :class:`~tensejax.engine.solution.Equilibrium` of the padded model with the structure's own entries
+        only: q, lambda, nodes, cable tensions, spring lengths, member lengths and forces."""
+        s = self.structure
+        m, members = len(self.constraints), len(s.members)
+        return e._replace(
+            q=e.q[..., self.coordinates],
+            lam=e.lam[..., self.pinned : self.pinned + m],
+            nodes=e.nodes[..., : len(s.node_names), :],
+            cable_tension=e.cable_tension[..., self.pinned : self.pinned + m],
+            spring_length=e.spring_length[..., : len(self.springs)],
+            member_length=e.member_length[..., :members],
+            member_force=e.member_force[..., :members],
+        )
+
+    def pad_q(self, q):
+        """The structure's own coordinates (..., n_q) in the padded q (zeros elsewhere)."""
+        xp = _xp(q)
+        q = xp.asarray(q, dtype=float)
+        return xp.pad(q, [(0, 0)] * (q.ndim - 1) + [(self.pinned, self.bucket.coordinates - self.coordinates.stop)])
+
+    def pad_lam(self, lam):
+        """The structure's own multipliers (..., m) in the padded lambda (zeros for the padding, first)."""
+        xp = _xp(lam)
+        lam = xp.asarray(lam, dtype=float)
+        return xp.pad(lam, [(0, 0)] * (lam.ndim - 1) + [(self.pinned, 0)])
+
+
+def layout(s: Structure, bucket: Bucket | None = None) -> Layout:
+    """The :class:`Layout` of ``s`` in ``bucket`` (default :func:`bucket_of`; a larger one pads more)."""
+    least = bucket_of(s)
+    bucket = least if bucket is None else Bucket(*bucket)
+    if bucket.inputs != least.inputs or any(b < a for a, b in zip(least, bucket, strict=True)):
+        raise ValueError(f"structure {s.name!r} needs a bucket of at least {tuple(least)}, got {tuple(bucket)}")
+    springs = np.array([k for k, m in enumerate(s.members) if m.type == "spring"], dtype=int)
+    cons = np.array([k for k, m in enumerate(s.members) if m.type != "spring"], dtype=int)
+    n_q = sum(support_basis(kind, d).shape[1] for kind, d in s.supports)
+    pinned = bucket.constraints - len(cons)
+    if bucket.coordinates < n_q + pinned:
+        raise ValueError(f"structure {s.name!r} needs at least {n_q + pinned} coordinates in its bucket")
+    return Layout(s, bucket, n_q, pinned, springs, cons)
+
+
+def data(lay: Layout, q_ref=None, u_ref=None, params_ref=None, loads_ref=None) -> Data:
+    """The :class:`Data` of a laid-out structure. Its reference problem is (u_ref, params_ref, loads_ref),
+    default the described one, with the equilibrium q_ref (padded, from :func:`tensejax.engine.relax.relax`);
+    without q_ref the warm start is the drawing (q = 0), which is not an equilibrium: use it only to relax."""
+    s, b = lay.structure, lay.bucket
+    T = np.zeros((3 * b.nodes, b.coordinates))
+    col = lay.pinned
+    for k, (kind, d) in enumerate(s.supports):
+        B = support_basis(kind, d)
+        T[3 * k : 3 * k + 3, col : col + B.shape[1]] = B
+        col += B.shape[1]
+    padded = np.ones(b.coordinates)
+    padded[lay.coordinates] = 0.0
+    sp = [s.members[k] for k in lay.springs]
+    cs = [s.members[k] for k in lay.constraints]
+
+    def incidence(ms, rows: int, front: bool = False):
+        C = np.zeros((rows, b.nodes))
+        first = rows - len(ms) if front else 0
+        for r, m in enumerate(ms, start=first):
+            C[r, m.j] += 1.0
+            C[r, m.i] -= 1.0
+        return C
+
+    names = s.input_names
+
+    def src(values):
+        return np.array([names.index(v) if isinstance(v, str) else -1 for v in values], dtype=np.int32)
+
+    front = lambda a, n, value=0: _pad_to(a, n, value, front=True)  # noqa: E731
+    weights = np.zeros(b.nodes)
+    weights[list(s.output)] = 1.0 / max(len(s.output), 1)
+    return Data(
+        positions=_pad_to(np.asarray(s.positions, dtype=float), b.nodes),
+        T=T,
+        padded=padded,
+        springs=incidence(sp, b.springs),
+        tension_only=_pad_to(np.array([m.tension_only for m in sp], dtype=bool), b.springs, False),
+        constraints=incidence(cs, b.constraints, front=True),
+        cable=front(np.array([m.type == "cable" for m in cs], dtype=bool), b.constraints, False),
+        compression_only=front(np.array([m.compression_only for m in cs], dtype=bool), b.constraints, False),
+        pinned=front(np.zeros(len(cs)), b.constraints, 1.0),
+        members=incidence(s.members, b.members),
+        spring_member=_pad_to(lay.springs.astype(np.int32), b.springs, b.members),
+        constraint_member=front(lay.constraints.astype(np.int32), b.constraints, b.members),
+        src=StructureParams(
+            stiffness=_pad_to(src([m.stiffness for m in sp]), b.springs, -1),
+            rest_length=_pad_to(src([m.rest_length for m in sp]), b.springs, -1),
+            length=front(src([m.length for m in cs]), b.constraints, -1),
+            mass=_pad_to(src(s.masses), b.nodes, -1),
+            gravity=np.full(3, -1, dtype=np.int32),
+        ),
+        output=weights,
+        q_ref=np.zeros(b.coordinates) if q_ref is None else np.asarray(q_ref, dtype=float),
+        u_ref=np.asarray(inputs_of(s) if u_ref is None else u_ref, dtype=float),
+        params_ref=lay.pad_params(jax.tree.map(np.asarray, params_of(s) if params_ref is None else params_ref)),
+        loads_ref=lay.pad_loads(np.asarray(s.loads if loads_ref is None else loads_ref)),
+    )
+
+
+def params_of(s: Structure) -> StructureParams:
+    """The structure's numeric fields as a :class:`StructureParams` (input-driven entries hold the
+    input's value)."""
+
+    def value(v):
+        return s.inputs[v] if isinstance(v, str) else v
+
+    sp = [m for m in s.members if m.type == "spring"]
+    cs = [m for m in s.members if m.type != "spring"]
+    return StructureParams(
+        stiffness=jnp.array([value(m.stiffness) for m in sp], dtype=float),
+        rest_length=jnp.array([value(m.rest_length) for m in sp], dtype=float),
+        length=jnp.array([value(m.length) for m in cs], dtype=float),
+        mass=jnp.array([value(v) for v in s.masses], dtype=float),
+        gravity=jnp.asarray(s.gravity, dtype=float),
+    )
+
+
+def inputs_of(s: Structure) -> jax.Array:
+    return jnp.array(list(s.inputs.values()), dtype=float)
+
+
+# --- the model's functions: module-level, of the data ----------------------------------------------
+
+
+def resolve(d: Data, u, params: StructureParams) -> StructureParams:
+    """Parameters with the input-driven entries taken from u."""
+    u = jnp.atleast_1d(u)
+    if u.shape[-1] == 0:
+        return params
+    take = lambda src, v: jnp.where(src >= 0, u[jnp.maximum(src, 0)], v)  # noqa: E731
+    return StructureParams(*(take(src, v) for src, v in zip(d.src, params, strict=True)))
+
+
+def positions(d: Data, q) -> jax.Array:
+    """Node positions x (N, 3) from the free coordinates q."""
+    return d.positions + (d.T @ q).reshape(-1, 3)
+
+
+def project(d: Data, dx: np.ndarray) -> np.ndarray:
+    """The coordinates q (..., n_q) of node displacements dx (..., N, 3) projected onto each node's free
+    directions (the columns of each basis are orthonormal); numpy, on the host."""
+    n = dx.shape[-2]
+    return dx.reshape(dx.shape[:-2] + (3 * n,)) @ np.asarray(d.T)[: 3 * n]
+
+
+def _norm(v):
+    """|v| row-wise, with a finite derivative at v = 0."""
+    sq = jnp.sum(v * v, axis=-1)
+    return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
+
+
+def spring_stretch(d: Data, x, p: StructureParams):
+    s = _norm(d.springs @ x) - p.rest_length
+    return jnp.where(d.tension_only, jnp.maximum(s, 0.0), s)
+
+
+def energy(d: Data, q, u, params: StructureParams, loads) -> jax.Array:
+    """U = springs + gravity - work of the node loads (module docstring), plus q^2 / 2 on the padding."""
+    p = resolve(d, u, params)
+    x = positions(d, q)
+    springs = 0.5 * jnp.sum(p.stiffness * spring_stretch(d, x, p) ** 2)
+    return springs - jnp.sum(p.mass * (x @ p.gravity)) - jnp.sum(loads * x) + 0.5 * jnp.sum(d.padded * q * q)
+
+
+def constraints(d: Data, q, u, params: StructureParams) -> jax.Array:
+    """|d_c|^2 - ell_c^2 (bars and cables); q_c for the padding constraint c."""
+    p = resolve(d, u, params)
+    v = d.constraints @ positions(d, q)
+    return jnp.sum(v * v, axis=-1) - p.length**2 + d.pinned * q[: d.pinned.shape[0]]
+
+
+def output(d: Data, q, u, params) -> jax.Array:
+    """The effector point: the mean of the output nodes."""
+    return d.output @ positions(d, q)
+
+
+def member_lengths(d: Data, x) -> jax.Array:
+    """Length of every member, in member order (padded to the bucket)."""
+    return _norm(d.members @ x)
+
+
+def member_forces(d: Data, q, lam, u, params: StructureParams) -> jax.Array:
+    """Force of every member, in member order (padded to the bucket), tension positive: ``k s`` (springs),
+    ``2 lambda ell`` (bars and cables)."""
+    p = resolve(d, u, params)
+    f = jnp.zeros(d.members.shape[0], dtype=float)
+    f = f.at[d.spring_member].set(p.stiffness * spring_stretch(d, positions(d, q), p), mode="drop")
+    return f.at[d.constraint_member].set(2.0 * lam * p.length, mode="drop")
+
+
+def admissible(d: Data, lam, actuator_force) -> jax.Array:
+    """Cables taut (lambda > 0) and compression-only bars compressed (lambda < 0)."""
+    del actuator_force  # inputs may drive any field: dEta/du is not an actuator force in general
+    status = jnp.where(jnp.all(~d.compression_only | (lam < 0)), Status.CONVERGED, Status.ACTUATOR_IN_TENSION)
+    return jnp.where(jnp.all(~d.cable | (lam > 0)), status, Status.CABLE_SLACK)
+
+
+def _warm_start(d: Data, u, params):
+    return d.q_ref, jnp.asarray(True)
+
+
+def _inverse_warm_start(d: Data, x, params):
+    return d.u_ref, jnp.asarray(True)
+
+
+def _reference(d: Data, params, loads):
+    return d.params_ref, d.loads_ref
+
+
+def _describe(d: Data, q, lam, u, params, actuator_force) -> Description:
+    x = positions(d, q)
+    return Description(
+        nodes=x,
+        cable_tension=2.0 * lam * resolve(d, u, params).length,
+        spring_length=_norm(d.springs @ x),
+        member_length=member_lengths(d, x),
+        member_force=member_forces(d, q, lam, u, params),
+    )
+
+
+def _padded(d: Data):
+    return d.padded
+
+
+@functools.cache
+def kind(bucket: Bucket) -> Kind:
+    """The :class:`~tensejax.engine.model.Kind` of every structure of ``bucket``: the same object for each, so
+    that their programs are one."""
+    return Kind(
+        name=f"nodal{tuple(bucket)}",
+        n_q=bucket.coordinates,
+        n_constraints=bucket.constraints,
+        energy=energy,
+        constraints=constraints,
+        output=output,
+        warm_start=_warm_start,
+        inverse_warm_start=_inverse_warm_start,
+        reference=_reference,
+        describe=_describe,
+        admissible=admissible,
+        padded=_padded,
+    )
+
+
+def model(lay: Layout, **reference) -> Model:
+    """The engine's :class:`~tensejax.engine.model.Model` of a laid-out structure: its bucket's kind and its
+    :func:`data` (``reference``: q_ref, u_ref, params_ref, loads_ref)."""
+    return Model(kind(lay.bucket), data(lay, **reference))
+
+
+def mass_matrix(d: Data, u, params: StructureParams, rods) -> jax.Array:
+    """Mass matrix in q (constant: the coordinates are linear in q): point masses ``m_k`` at the nodes
+    and members as uniform thin rods (``rods``, one mass per member in member order, padded; 0 for none),
+    whose kinetic energy (m/6)(|v_i|^2 + v_i.v_j + |v_j|^2) gives the blocks m/3 I, m/6 I on their two
+    nodes; 1 on the padding coordinates."""
+    p = resolve(d, u, params)
+    ends = jnp.abs(d.members)  # 1 at both ends of each member
+    W = jnp.diag(p.mass) + (ends.T @ (rods[:, None] * ends) + jnp.diag(rods @ ends)) / 6.0
+    return d.T.T @ jnp.kron(W, jnp.eye(3)) @ d.T + jnp.diag(d.padded)

@@ -1,0 +1,352 @@
+"""A tensegrity structure as a user describes it: nodes, supports, members, masses, loads, inputs.
+
+The description is JSON (:func:`load`, :func:`from_dict`) or Python (:class:`Builder`, same
+vocabulary). Everything is validated here, before any tracing: a :class:`ValueError` names the
+offending entry. Node positions are the user's drawing, an initial guess and not an equilibrium; a
+``line`` (``plane``) support keeps its node on the line (plane) through the drawn position with that
+direction (normal). Any numeric field of a member (``length``, ``stiffness``, ``rest_length``) or a
+node mass may be the name of an entry of ``inputs``; actuators are bars whose length is an input.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+MEMBER_TYPES = ("bar", "cable", "spring")
+SUPPORTS = ("free", "fixed", "line", "plane")
+_KEYS = {"name", "nodes", "supports", "members", "masses", "gravity", "loads", "inputs", "output"}
+_MEMBER_KEYS = {
+    "bar": {"name", "type", "nodes", "length", "compression_only"},
+    "cable": {"name", "type", "nodes", "length"},
+    "spring": {"name", "type", "nodes", "stiffness", "rest_length", "tension_only"},
+}
+
+
+@dataclass(frozen=True)
+class Member:
+    """One member: ``i``, ``j`` node indices; ``length`` (bar, cable), ``stiffness`` and
+    ``rest_length`` (spring) are numbers or input names. A cable must stay taut; a
+    ``compression_only`` bar must stay compressed (an actuator that can only push); a
+    ``tension_only`` spring carries no force below its rest length (an elastic cable)."""
+
+    name: str
+    type: str
+    i: int
+    j: int
+    length: float | str | None = None
+    stiffness: float | str | None = None
+    rest_length: float | str | None = None
+    tension_only: bool = False
+    compression_only: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class Structure:
+    """A validated description. ``positions`` (N, 3) is the drawing; ``supports[k]`` is
+    ``(kind, direction)`` with kind in :data:`SUPPORTS` and a unit direction (line) or normal (plane);
+    ``masses`` (N,) numbers or input names; ``loads`` (N, 3); ``output`` node indices whose mean is the
+    effector point; ``inputs`` name -> value, in file order."""
+
+    name: str
+    node_names: tuple[str, ...]
+    positions: np.ndarray
+    supports: tuple[tuple[str, np.ndarray | None], ...]
+    members: tuple[Member, ...]
+    masses: tuple[float | str, ...]
+    gravity: np.ndarray
+    loads: np.ndarray
+    inputs: dict = field(default_factory=dict)
+    output: tuple[int, ...] = ()
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return tuple(self.inputs)
+
+    def node(self, name: str) -> int:
+        """Index of the node called ``name`` (ValueError naming it if unknown)."""
+        try:
+            return self.node_names.index(name)
+        except ValueError:
+            raise ValueError(f"unknown node {name!r} (nodes: {', '.join(self.node_names)})") from None
+
+    def member(self, name: str) -> int:
+        names = [m.name for m in self.members]
+        if name not in names:
+            raise ValueError(f"unknown member {name!r}")
+        return names.index(name)
+
+    def to_dict(self) -> dict:
+        """The JSON description of this structure (:func:`from_dict` reads it back)."""
+        supports = {}
+        for name, (kind, d) in zip(self.node_names, self.supports, strict=True):
+            if kind == "fixed":
+                supports[name] = "fixed"
+            elif kind != "free":
+                supports[name] = {kind: d.tolist()}
+        members = []
+        for m in self.members:
+            d = {"name": m.name, "type": m.type, "nodes": [self.node_names[m.i], self.node_names[m.j]]}
+            if m.type == "spring":
+                d.update(stiffness=m.stiffness, rest_length=m.rest_length, tension_only=m.tension_only)
+            else:
+                d["length"] = m.length
+                if m.compression_only:
+                    d["compression_only"] = True
+            members.append(d)
+        return {
+            "name": self.name,
+            "nodes": {n: p.tolist() for n, p in zip(self.node_names, self.positions, strict=True)},
+            "supports": supports,
+            "members": members,
+            "masses": {n: m for n, m in zip(self.node_names, self.masses, strict=True) if m != 0.0},
+            "gravity": self.gravity.tolist(),
+            "loads": {n: f.tolist() for n, f in zip(self.node_names, self.loads, strict=True) if np.any(f != 0)},
+            "inputs": dict(self.inputs),
+            "output": [self.node_names[k] for k in self.output],
+        }
+
+
+def _number(value, where: str, inputs: dict, *, rule: str = "", allow_input: bool = True):
+    """A finite number satisfying ``rule`` ("> 0", ">= 0" or ""), or the name of a given input."""
+    if isinstance(value, str):
+        if not allow_input:
+            raise ValueError(f"{where}: expected a number, got {value!r}")
+        if value not in inputs:
+            raise ValueError(f"{where}: input {value!r} is referenced but not given in 'inputs'")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{where}: expected a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{where}: must be finite, got {value}")
+    if rule == "> 0" and value <= 0:
+        raise ValueError(f"{where}: must be positive, got {value}")
+    if rule == ">= 0" and value < 0:
+        raise ValueError(f"{where}: must not be negative, got {value}")
+    return value
+
+
+def _vector(value, where: str) -> np.ndarray:
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise ValueError(f"{where}: expected [x, y, z], got {value!r}")
+    return np.array([_number(v, where, {}, allow_input=False) for v in value])
+
+
+def _unit(value, where: str) -> np.ndarray:
+    d = _vector(value, where)
+    norm = np.linalg.norm(d)
+    if norm == 0:
+        raise ValueError(f"{where}: the direction must not be zero")
+    return d / norm
+
+
+def _object(d, key: str) -> dict:
+    value = d.get(key, {})
+    if not isinstance(value, dict):
+        raise ValueError(f"'{key}' must be an object (name: value), got {type(value).__name__}")
+    return value
+
+
+def from_dict(d: dict) -> Structure:
+    """Validate a description (the JSON object of the structures guide) and return a :class:`Structure`."""
+    if not isinstance(d, dict):
+        raise ValueError("a structure description must be a JSON object")
+    unknown = set(d) - _KEYS
+    if unknown:
+        raise ValueError(f"unknown key {sorted(unknown)[0]!r} (keys: {', '.join(sorted(_KEYS))})")
+    inputs = _object(d, "inputs")
+    for k, v in inputs.items():
+        _number(v, f"inputs.{k}", {}, allow_input=False)
+    inputs = {k: float(v) for k, v in inputs.items()}
+    nodes = _object(d, "nodes")
+    if not nodes:
+        raise ValueError("'nodes' is empty: a structure needs nodes")
+    names = tuple(nodes)
+    positions = np.stack([_vector(p, f"nodes.{n}") for n, p in nodes.items()])
+    index = {n: k for k, n in enumerate(names)}
+
+    def node(name, where):
+        if not isinstance(name, str) or name not in index:
+            raise ValueError(f"{where}: unknown node {name!r}")
+        return index[name]
+
+    supports = [("free", None)] * len(names)
+    for n, s in _object(d, "supports").items():
+        k = node(n, f"supports.{n}")
+        if s in ("fixed", "free"):
+            supports[k] = (s, None)
+        elif isinstance(s, dict) and len(s) == 1 and next(iter(s)) in ("line", "plane"):
+            kind, direction = next(iter(s.items()))
+            supports[k] = (kind, _unit(direction, f"supports.{n}.{kind}"))
+        else:
+            raise ValueError(
+                f'supports.{n}: unknown support {s!r} ("fixed", {{"line": [dx, dy, dz]}}, {{"plane": [nx, ny, nz]}})'
+            )
+
+    members_in = d.get("members", [])
+    if not isinstance(members_in, list) or not members_in:
+        raise ValueError("'members' must be a non-empty list")
+    members, seen = [], set()
+    for pos, m in enumerate(members_in):
+        if not isinstance(m, dict):
+            raise ValueError(f"members[{pos}]: expected an object, got {m!r}")
+        name = str(m.get("name", pos))
+        where = f"member {name!r}"
+        if name in seen:
+            raise ValueError(f"{where}: duplicate member name")
+        seen.add(name)
+        kind = m.get("type")
+        if kind not in MEMBER_TYPES:
+            raise ValueError(f"{where}: unknown member type {kind!r} (one of {', '.join(MEMBER_TYPES)})")
+        extra = set(m) - _MEMBER_KEYS[kind]
+        if extra:
+            raise ValueError(f"{where}: unknown key {sorted(extra)[0]!r} for a {kind}")
+        ends = m.get("nodes")
+        if not isinstance(ends, (list, tuple)) or len(ends) != 2:
+            raise ValueError(f"{where}: 'nodes' must be two node names")
+        i, j = node(ends[0], where), node(ends[1], where)
+        if i == j:
+            raise ValueError(f"{where}: joins node {ends[0]!r} to itself")
+        for flag in ("tension_only", "compression_only"):
+            if not isinstance(m.get(flag, False), bool):
+                raise ValueError(f"{where}: '{flag}' must be true or false")
+        if kind == "spring":
+            if "stiffness" not in m:
+                raise ValueError(f"{where}: a spring needs a 'stiffness'")
+            members.append(
+                Member(
+                    name, kind, i, j,
+                    stiffness=_number(m["stiffness"], f"{where} stiffness", inputs, rule="> 0"),
+                    rest_length=_number(m.get("rest_length", 0.0), f"{where} rest_length", inputs, rule=">= 0"),
+                    tension_only=m.get("tension_only", False),
+                )
+            )  # fmt: skip
+        else:
+            length = m.get("length", float(np.linalg.norm(positions[j] - positions[i])))
+            members.append(
+                Member(
+                    name, kind, i, j,
+                    length=_number(length, f"{where} length", inputs, rule="> 0"),
+                    compression_only=m.get("compression_only", False),
+                )
+            )  # fmt: skip
+    for k, v in inputs.items():
+        if v <= 0 and any(k in (m.length, m.stiffness) for m in members):
+            raise ValueError(f"inputs.{k}: a length or stiffness must be positive, got {v}")
+
+    masses = [0.0] * len(names)
+    for n, v in _object(d, "masses").items():
+        masses[node(n, f"masses.{n}")] = _number(v, f"masses.{n}", inputs, rule=">= 0")
+    loads = np.zeros((len(names), 3))
+    for n, f in _object(d, "loads").items():
+        loads[node(n, f"loads.{n}")] = _vector(f, f"loads.{n}")
+    gravity = _vector(d.get("gravity", [0.0, 0.0, -9.81]), "gravity")
+    out = d.get("output", [])
+    if not isinstance(out, list) or not out:
+        raise ValueError("'output' must list at least one node (the effector point is their mean)")
+    output = tuple(node(n, "output") for n in out)
+    return Structure(
+        name=str(d.get("name", "structure")),
+        node_names=names,
+        positions=positions,
+        supports=tuple(supports),
+        members=tuple(members),
+        masses=tuple(masses),
+        gravity=gravity,
+        loads=loads,
+        inputs=inputs,
+        output=output,
+    )
+
+
+EXAMPLES = Path(__file__).parent / "examples"
+
+
+def examples() -> list[str]:
+    """Names of the shipped example descriptions (``tensejax/structures/examples/*.json``)."""
+    return sorted(p.stem for p in EXAMPLES.glob("*.json"))
+
+
+def example_path(name: str) -> Path:
+    """The file of a shipped example (:func:`examples` lists them)."""
+    path = EXAMPLES / f"{name}.json"
+    if not path.is_file():
+        raise ValueError(f"unknown example {name!r} (examples: {', '.join(examples())})")
+    return path
+
+
+def load(path) -> Structure:
+    """Read and validate a JSON description file, or a shipped example by name (:func:`examples`)."""
+    if isinstance(path, str) and not path.endswith(".json") and path in examples():
+        path = example_path(path)
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ValueError(f"cannot read structure file {str(path)!r}: {err.strerror}") from None
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path.name}: not valid JSON ({err.msg} at line {err.lineno})") from None
+    return from_dict(d)
+
+
+class Builder:
+    """Build a description in Python with the file's vocabulary::
+
+    b = Builder("x")
+    b.node("A", [0, 0, 0], support="fixed").node("B", [1, 0, 0], support={"line": [1, 0, 0]})
+    b.bar("A", "B", length="rho")
+    s = b.input("rho", 1.0).output("B").build()
+    """
+
+    def __init__(self, name: str = "structure"):
+        self.d = {"name": name, "nodes": {}, "supports": {}, "members": [], "masses": {}, "loads": {}, "inputs": {}}
+
+    def node(self, name: str, position, *, support=None, mass=None, load=None) -> Builder:
+        self.d["nodes"][name] = [float(v) for v in position]
+        if support is not None:
+            self.d["supports"][name] = support
+        if mass is not None:
+            self.d["masses"][name] = mass
+        if load is not None:
+            self.d["loads"][name] = [float(v) for v in load]
+        return self
+
+    def _member(self, kind: str, a: str, b: str, name, **fields) -> Builder:
+        m = {"type": kind, "nodes": [a, b], **{k: v for k, v in fields.items() if v is not None}}
+        if name is not None:
+            m["name"] = name
+        self.d["members"].append(m)
+        return self
+
+    def bar(self, a: str, b: str, *, length=None, name=None, compression_only: bool = False) -> Builder:
+        return self._member("bar", a, b, name, length=length, compression_only=compression_only or None)
+
+    def cable(self, a: str, b: str, *, length=None, name=None) -> Builder:
+        return self._member("cable", a, b, name, length=length)
+
+    def spring(self, a: str, b: str, *, stiffness, rest_length=0.0, tension_only=False, name=None) -> Builder:
+        return self._member(
+            "spring", a, b, name, stiffness=stiffness, rest_length=rest_length, tension_only=tension_only
+        )
+
+    def input(self, name: str, value: float) -> Builder:
+        self.d["inputs"][name] = value
+        return self
+
+    def gravity(self, g) -> Builder:
+        self.d["gravity"] = [float(v) for v in g]
+        return self
+
+    def output(self, *nodes: str) -> Builder:
+        self.d["output"] = list(nodes)
+        return self
+
+    def build(self) -> Structure:
+        return from_dict(self.d)
