@@ -38,7 +38,8 @@ import jax, numpy as np, tensejax
 from tensejax.engine import batch, continuation
 from tensejax.analyses import statics
 t1 = time.perf_counter()
-rho, params, loads, _ = statics.broadcast_points(np.full((1, 3), 2.0), "rho", tensejax.Params(m=0.02 / 9.81), None, None)
+params = tensejax.Params(m=0.02 / 9.81)
+rho, params, loads, _ = statics.broadcast_points(np.full((1, 3), 2.0), "rho", params, None, None)
 opts = statics.solver_options(None)
 args = (rho, params, loads, rho, continuation.option_values(opts, (1,)))
 lowered = batch._program.lower(batch.Point(statics.direct_point), (), args, 1, tuple(jax.devices()))
@@ -187,7 +188,10 @@ def main() -> None:
         }
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, TENSEJAX_CACHE_DIR=cache)
-        warm = {"first_process": _json(WARM, "0.0", "1.0", env=env), "second_process": _json(WARM, "0.2", "1.1", env=env)}
+        warm = {
+            "first_process": _json(WARM, "0.0", "1.0", env=env),
+            "second_process": _json(WARM, "0.2", "1.1", env=env),
+        }
     loop = _json(LOOP)
     cold = [] if args.skip_cold else [_json(COLD, str(n), env=no_cache) for n in (6, 24, 96, 333)]
     result = {

@@ -80,12 +80,12 @@ def support_basis(kind: str, direction) -> np.ndarray:
 
 
 def size_step(n: int) -> int:
-    """The smallest size of the ladder 4, 6, 8, 12, 16, 24, ... (powers of two and their halfway points) that
-    holds n: padding costs at most half again. The sizes of the KKT system (coordinates, constraints), whose
+    """The smallest size of the ladder 4, 5, 6, 7, 8, 10, 12, 14, 16, 20, ... (four steps to an octave) that holds
+    n: padding costs at most a quarter again. The sizes of the KKT system (coordinates, constraints), whose
     factorisation costs their cube."""
     k = 4
     while k < n:
-        k = k * 3 // 2 if k & (k - 1) == 0 else k * 4 // 3
+        k += 1 << max(k.bit_length() - 3, 0)
     return k
 
 
