@@ -61,7 +61,7 @@ def both():
     return t, big
 
 
-def loaded_inputs(t, n=24, seed=0):
+def loaded_inputs(t, n=16, seed=0):
     rng = np.random.default_rng(seed)
     ell = rng.uniform(2.0, 2.3, (n, 1))
     f = np.zeros((n,) + t.loads.shape)
@@ -73,7 +73,8 @@ def loaded_inputs(t, n=24, seed=0):
 def test_padding_is_exact(both):
     """Equilibria, member forces and lengths, statuses, load factors, stability margins, compliance, frequencies
     and derivatives are the same in the structure's own bucket and in a larger one, to 1e-12; so are the
-    reference equilibrium and the relaxation of perturbed drawings."""
+    reference equilibrium and the relaxation of perturbed drawings. (Every batch here is of 16 points: one
+    chunk program per analysis and bucket.)"""
     t, big = both
     np.testing.assert_allclose(big.z_ref, t.z_ref, atol=1e-12)
     ell, f = loaded_inputs(t)
@@ -82,25 +83,26 @@ def test_padding_is_exact(both):
     assert np.sum(np.asarray(a.status) == CONVERGED) >= len(ell) - 2 and np.asarray(a.status)[-1] != CONVERGED
     for field in ("nodes", "member_length", "member_force", "output", "min_reduced_hessian_eig", "load_factor"):
         np.testing.assert_allclose(getattr(a, field), getattr(b, field), atol=1e-12, err_msg=field)
-    np.testing.assert_allclose(a.equilibrium.lam, b.equilibrium.lam, atol=1e-12)
-    np.testing.assert_allclose(a.equilibrium.q, b.equilibrium.q, atol=1e-12)
+    np.testing.assert_allclose(a.lam, b.lam, atol=1e-12)
+    np.testing.assert_allclose(a.q, b.q, atol=1e-12)
 
-    ca, cb = (tensegrity.compliance(x, ["T0", "T2"], ell[:6], loads=f[:6]) for x in (t, big))
+    ca, cb = (tensegrity.compliance(x, ["T0", "T2"], ell, loads=f) for x in (t, big))
     np.testing.assert_allclose(ca.full, cb.full, atol=1e-12)
 
-    ma, mb = (analyses.modes(x, ell[:4], loads=f[:4]) for x in (t, big))
-    assert ma.omega2.shape == mb.omega2.shape == (4, t.layout.n_q - len(t.layout.constraints))
+    ma, mb = (analyses.modes(x, ell, loads=f) for x in (t, big))
+    assert ma.omega2.shape == mb.omega2.shape == (len(ell), t.layout.n_q - len(t.layout.constraints))
     np.testing.assert_allclose(ma.omega2, mb.omega2, rtol=1e-12)
     np.testing.assert_array_equal(ma.status, mb.status)
 
     def output(x, ell):
-        return tensegrity.solve(x, ell[None], loads=f[:1]).output[0]
+        return tensegrity.solve(x, ell, loads=f).output[:, 2]
 
-    np.testing.assert_allclose(
-        jax.jacfwd(lambda u: output(t, u))(ell[0]), jax.jacfwd(lambda u: output(big, u))(ell[0]), atol=1e-12
-    )
+    ja, jb = (jax.jacfwd(lambda u, x=x: output(x, u))(ell) for x in (t, big))
+    np.testing.assert_allclose(ja, jb, atol=1e-12)
+    assert np.all(np.isfinite(ja)) and np.any(ja != 0)
 
-    drawn = t.structure.positions + np.random.default_rng(1).normal(scale=0.05, size=(3,) + t.structure.positions.shape)
+    rng = np.random.default_rng(1)
+    drawn = t.structure.positions + rng.normal(scale=0.05, size=(len(ell),) + t.structure.positions.shape)
     da, db = tensegrity.from_drawings(t, drawn), tensegrity.from_drawings(big, drawn)
     np.testing.assert_array_equal(da.status, db.status)
     np.testing.assert_allclose(da.nodes, db.nodes, atol=1e-12)
@@ -110,7 +112,8 @@ def test_a_second_structure_of_a_bucket_compiles_nothing(both):
     """Another prism of the same bucket (other rest lengths, bar lengths, masses, drawing): its preparation,
     solves, compliance and modes trace and compile no program (JAX's monitoring events)."""
     t, _ = both
-    ell, f = (a[:-1] for a in loaded_inputs(t, n=6, seed=3))  # all within what the prisms sustain
+    ell, f = loaded_inputs(t, seed=3)
+    ell, f = ell[:-1], f[:-1]  # all within what the prisms sustain
     tensegrity.solve(t, ell, loads=f), tensegrity.compliance(t, "T1", ell, loads=f), analyses.modes(t, ell, loads=f)
 
     def other():

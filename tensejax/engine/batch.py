@@ -23,8 +23,9 @@ from .cache import exported
 DEFAULT_CHUNK = 256
 
 # The smaller chunks a batch of fewer points than a chunk runs in (:func:`fitted_chunk`), one compiled
-# program each: one point costs one lane, a handful costs 16.
-SMALL_CHUNKS = (1, 16)
+# program each: a point or a handful cost 16 lanes, not 256 (one lane was measured 1.7x faster for a single
+# point, 3.6 ms against 6.3 ms, for one more program per solver: CHANGELOG.md).
+SMALL_CHUNKS = (16,)
 
 
 def fitted_chunk(n: int, devices: int, chunk: int) -> int:
