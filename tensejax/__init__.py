@@ -42,7 +42,7 @@ PUBLIC_MODULES = {
     "slices": "analyses.slices",
     "stability": "analyses.stability",
     "stiffness": "analyses.stiffness",
-    "structure": "structures.description",
+    "structure": "structures",
     "sweep": "analyses.sweep",
     "tensegrity": "analyses.tensegrity",
     "tradeoff": "design.tradeoff",

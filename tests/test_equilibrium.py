@@ -352,10 +352,9 @@ def test_mixed_batch_keeps_good_points_and_shape():
 
 
 def test_traced_solves_equal_the_eager_ones_statuses_included():
-    """Under jit and vmap of the caller's code the continuation is called back to the engine's compiled chunks
-    (continuation.reach, the default on the CPU); the caller's program computes the warm start and the
-    epilogue. Same statuses and values as the eager solve, failed points included, for the direct and the
-    inverse problem and a batch axis added by the caller's vmap."""
+    """Under jit and vmap of the caller's code the continuation is traced into the caller's program. Same
+    statuses and values as the eager solve (the engine's compiled chunks), failed points included, for the
+    direct and the inverse problem and a batch axis added by the caller's vmap."""
     rho = np.full((2, 3, 3), 2.0)
     rho[0, 0] = [2.0, 2.2, 1.9]
     rho[0, 1] = [0.3, 0.3, 0.3]  # below the workspace tube
@@ -382,19 +381,15 @@ def test_traced_solves_equal_the_eager_ones_statuses_included():
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-12, err_msg=field)
 
 
-def test_without_callback_backends_a_traced_solve_is_self_contained(monkeypatch):
-    """continuation.CALLBACK_BACKENDS = () traces the continuation into the caller's program (one pass, no
-    host callback: what jax.export needs); by default on the CPU the program calls it back. Lowered only."""
-    from tensejax.engine import continuation
-
+def test_a_traced_solve_is_self_contained():
+    """A solve under the caller's jit is one program with its continuation inside: no host callback (a program
+    executed from a running one waited forever for the devices its caller held), so jax.export takes it."""
     f = jax.jit(lambda r: tj.solve(r, tj.Params(m=MG / G), tripod=[0.0, 0.0, -0.1]).x)
     rho = np.full((4, 3), 2.0)
-    called_back = f.lower(rho).as_text()
-    monkeypatch.setattr(continuation, "CALLBACK_BACKENDS", ())
-    f.clear_cache()
-    self_contained = f.lower(rho).as_text()
-    assert "callback" in called_back and "callback" not in self_contained
-    assert self_contained.count("stablehlo.while") > called_back.count("stablehlo.while")  # the continuation's loops
+    text = f.lower(rho).as_text()
+    assert "callback" not in text and text.count("stablehlo.while") >= 2  # Broyden's and the continuation's loops
+    exported = jax.export.export(f)(jax.ShapeDtypeStruct(rho.shape, rho.dtype))
+    assert exported.out_avals[0].shape == (4, 3)
 
 
 @pytest.fixture(scope="module")

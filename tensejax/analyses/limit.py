@@ -57,7 +57,7 @@ def limit_load(
     params = Params(*(jnp.asarray(v, dtype=float) for v in params))
     stop = jax.lax.stop_gradient
     opts = Options(criterion=criterion, max_correction=MAX_CORRECTION)
-    # the engine's solve (under a transformation its continuation is called back to the compiled chunks)
+    # the engine's solve, its equilibrium a constant to the root finding below
     e = solve(stop(rho), stop(params), tripod=guess * stop(params).K * stop(d), options=opts)
     index = jnp.argmin(e.lam if reason == Status.CABLE_SLACK else e.actuator_force)
     return _root(reason, steps, stop(jnp.concatenate([e.q, e.lam, jnp.reshape(guess, (1,))])), index, rho, params, d)

@@ -181,8 +181,8 @@ def broadcast(t: Tensegrity, u, params, loads):
 
 
 #: bytes that one point of a structure's solve program holds per squared unknown of its KKT system (n_z^2):
-#: 12 to 17 floats measured (``Compiled.memory_analysis``, benchmarks/memory.py), with room to spare
-LANE_BYTES = 8 * 24
+#: 16 to 32 floats measured (``Compiled.memory_analysis``, benchmarks/memory.py)
+LANE_BYTES = 8 * 32
 
 
 def lane_bytes(t: Tensegrity) -> int:
@@ -190,22 +190,28 @@ def lane_bytes(t: Tensegrity) -> int:
     return LANE_BYTES * (t.model.n_q + t.model.n_constraints) ** 2
 
 
+#: bytes a chunk of a structure's points may hold at most: beyond a few lanes of a large structure, more lanes
+#: in one program only cost memory (each lane's work is whole matrices already)
+CHUNK_BYTES = 256 * 2**20
+
+
 def chunk_of(t: Tensegrity, chunk: int) -> int:
-    """The points per chunk of ``t``'s programs: ``chunk``, or fewer (a size of
-    :data:`~tensejax.engine.batch.SMALL_CHUNKS`) where the chunks that run at once
-    (:data:`~tensejax.engine.batch.RUNNERS`) would hold more than half the memory available. ValueError where
-    not even one point fits."""
-    budget = memory_available() // (2 * RUNNERS)
+    """The points per chunk of ``t``'s programs: ``chunk``, or fewer (1 or a size of
+    :data:`~tensejax.engine.batch.SMALL_CHUNKS`) where a chunk would hold more than :data:`CHUNK_BYTES`, or the
+    chunks that run at once (:data:`~tensejax.engine.batch.RUNNERS`) more than half the memory available.
+    ValueError where not even one point fits."""
+    available = memory_available() // (2 * RUNNERS)
+    budget = min(available, CHUNK_BYTES) if available else CHUNK_BYTES
     need = lane_bytes(t)
-    if not budget or need * chunk <= budget:
+    if need * chunk <= budget:
         return chunk
-    if need > budget:
+    if available and need > available:
         n_z = t.model.n_q + t.model.n_constraints
         raise ValueError(
             f"structure {t.structure.name!r} ({n_z} unknowns in its bucket) needs about {need / 2**30:.2f} GiB per "
-            f"equilibrium, more than the {budget / 2**30:.2f} GiB of memory available to it"
+            f"equilibrium, more than the {available / 2**30:.2f} GiB of memory available to it"
         )
-    return max(c for c in (1, *SMALL_CHUNKS) if c * need <= budget)
+    return max(c for c in (1, *SMALL_CHUNKS) if c == 1 or c * need <= budget)
 
 
 def _point(inverse, model, target, p, f, u0, q0, values):

@@ -4,7 +4,6 @@ Broyden corrector for the whole load at once, then damped Newton with adaptive i
 
 from __future__ import annotations
 
-import contextvars
 import math
 from functools import partial
 from typing import NamedTuple
@@ -72,39 +71,25 @@ def from_values(values) -> Options:
     return Options(**{f: values[i] for i, f in enumerate(NUMERIC_OPTIONS)}, criterion=values[len(NUMERIC_OPTIONS)])
 
 
-CALLBACK_BACKENDS = ("cpu",)
-"""Backends on which a traced solve calls its continuation back to the engine's compiled chunks
-(:func:`map_solves`, :func:`reach`); ``()`` traces it into the caller's program everywhere (a
-self-contained program, e.g. for ``jax.export``)."""
-
-
 def map_solves(
     point: Point, args: tuple, shape: tuple[int, ...], chunk: int, opts: Options, status_of, devices=None, shared=()
 ):
     """:func:`~tensejax.engine.batch.map_points` of a solver's per-point function ``point(*shared, *args,
-    values)`` (values:
-        :func:`option_values` of ``opts``) in two passes: every point with its trips capped at
-        ``opts.first_pass_trips``, then the points whose status (``status_of(output)``) is MAX_TRIPS again with
-        ``opts.max_trips``, gathered into chunks of their own, and their outputs put back in place. Each lane of
-        a chunk computes its own point alone, and a cap only ends a lane's loop sooner, so the outputs are those
-        of a single pass. One pass where the cap does not apply (0, or not below ``max_trips``), for an empty
-        batch, for a batch of one chunk (on every device: a second pass would run a whole chunk again for the
-        points it takes, so it cannot end sooner) and under a transformation (the statuses are only known when
-        the program runs). ``devices`` and ``shared``: as for :func:`~tensejax.engine.batch.map_points` (default: every
-    device, nothing shared).
+    values)`` (values: :func:`option_values` of ``opts``) in two passes: every point with its trips capped at
+    ``opts.first_pass_trips``, then the points whose status (``status_of(output)``) is MAX_TRIPS again with
+    ``opts.max_trips``, gathered into chunks of their own, and their outputs put back in place. Each lane of
+    a chunk computes its own point alone, and a cap only ends a lane's loop sooner, so the outputs are those
+    of a single pass. One pass where the cap does not apply (0, or not below ``max_trips``), for an empty
+    batch, for a batch of one chunk (on every device: a second pass would run a whole chunk again for the
+    points it takes, so it cannot end sooner) and under a transformation (the statuses are only known when
+    the program runs). ``devices`` and ``shared``: as for :func:`~tensejax.engine.batch.map_points` (default:
+    every device, nothing shared).
 
-        Under a transformation on a backend of :data:`CALLBACK_BACKENDS` (the CPU), the caller's program
-        holds each point's warm start and epilogue only: its :func:`continuation` is called back
-        (:func:`reach`) and runs here, outside the transformation, in the two passes of the engine's own
-        compiled chunks. It takes no derivative (its inputs and outputs are constants to the caller; the
-        derivatives come from the implicit function theorem at the equilibrium it reaches), so the
-        caller's program compiles without a copy of it."""
+    Under a transformation (jit, grad, vmap of the caller's code) the continuation is traced into the caller's
+    program: no program is ever executed from inside a running one (a host callback into the engine's own
+    chunks, tried before, waited forever for the devices that the calling program held, on several devices)."""
     values, n, cap = option_values(opts, shape), math.prod(shape), int(opts.first_pass_trips)
-    tracing = traced(args)
-    if tracing and n and jax.default_backend() in CALLBACK_BACKENDS:
-        called_back = Point(_called_back, (point, opts, chunk))
-        return map_points(called_back, (*args, values), shape, chunk, devices, shared)
-    if tracing or not 0 < cap < opts.max_trips or not n or n <= chunk * len(devices or jax.devices()):
+    if traced((args, shared)) or not 0 < cap < opts.max_trips or not n or n <= chunk * len(devices or jax.devices()):
         return map_points(point, (*args, values), shape, chunk, devices, shared)
     capped = option_values(opts._replace(max_trips=cap), shape)
     out = map_points(point, (*args, capped), shape, chunk, devices, shared)
@@ -333,53 +318,3 @@ def continuation(model: Model, inverse: bool, z0, theta0, theta1, opts: Options)
     s = jax.lax.while_loop(lambda s: ~s.done & (s.trips < opts.max_trips), body, init)
     status = jnp.where(s.done, s.status, Status.MAX_TRIPS)  # stopped by the trip cap, not by a decision
     return Reached(z=s.z_acc, t=s.t_acc, status=status, iterations=s.iterations)
-
-
-_OUTSIDE: contextvars.ContextVar[tuple | None] = contextvars.ContextVar("tensejax_called_back", default=None)
-
-
-def _called_back(point: Point, opts: Options, chunk: int, *arrays):
-    """``point(*arrays)`` traced with its continuations called back (:func:`reach`) to :func:`map_solves`
-    with ``opts`` and ``chunk``."""
-    token = _OUTSIDE.set((opts, chunk))
-    try:
-        return point(*arrays)
-    finally:
-        _OUTSIDE.reset(token)
-
-
-def _reach_point(inverse: bool, model: Model, z0, theta0, theta1, values):
-    return continuation(model, inverse, z0, theta0, theta1, from_values(values))
-
-
-def _reached(z_shape) -> Reached:
-    """The shapes and dtypes of a :class:`Reached` of unknowns of shape ``z_shape``."""
-    real, integer = jax.dtypes.canonicalize_dtype(float), jax.dtypes.canonicalize_dtype(int)
-    scalar = lambda dtype: jax.ShapeDtypeStruct((), dtype)  # noqa: E731
-    return Reached(jax.ShapeDtypeStruct(tuple(z_shape), real), scalar(real), scalar(jnp.int32), scalar(integer))
-
-
-def _reach_host(inverse: bool, opts: Options, chunk: int, ndims, model, z0, theta0, theta1):
-    """The callback of :func:`reach`: host arrays with leading batch axes (``vmap_method="expand_dims"``:
-    size 1 where an argument is not batched); ``ndims`` the dimensions of one point of each leaf."""
-    leading = lambda a, k: np.shape(a)[: np.ndim(a) - k]  # noqa: E731
-    points = jax.tree.leaves((z0, theta0, theta1))
-    shape = np.broadcast_shapes(*(leading(a, k) for a, k in zip(points, jax.tree.leaves(ndims[1:]), strict=True)))
-    args = jax.tree.map(
-        lambda a, k: np.broadcast_to(a, shape + np.shape(a)[np.ndim(a) - k :]), (z0, theta0, theta1), ndims[1:]
-    )
-    model = jax.tree.map(lambda a, k: np.reshape(a, np.shape(a)[np.ndim(a) - k :]), model, ndims[0])  # never batched
-    point = Point(_reach_point, (inverse,))
-    out = map_solves(point, args, shape, chunk, opts, lambda r: r.status, shared=(model,))
-    return jax.tree.map(lambda a, s: np.asarray(a, s.dtype), out, _reached(np.shape(z0)[-1:]))
-
-
-def reach(model: Model, inverse: bool, z0, theta0, theta1, opts: Options) -> Reached:
-    """:func:`continuation`; under a transformation (:func:`map_solves`), a ``jax.pure_callback`` to the
-    same continuation in the engine's compiled chunks, with :func:`map_solves`'s options."""
-    outside = _OUTSIDE.get()
-    if outside is None:
-        return continuation(model, inverse, z0, theta0, theta1, opts)
-    args = (model, z0, theta0, theta1)
-    host = partial(_reach_host, inverse, *outside, jax.tree.map(jnp.ndim, args))
-    return jax.pure_callback(host, _reached(z0.shape), *args, vmap_method="expand_dims")

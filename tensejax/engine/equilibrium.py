@@ -14,7 +14,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from .continuation import Options, exact_criterion, reach
+from .continuation import Options, continuation, exact_criterion
 from .kkt import actuator_force, kkt_matrix, kkt_residual, lerp, multipliers, reduced_hessian_min_eig, split_unknowns
 from .linalg import linear_solve
 from .model import Model
@@ -71,7 +71,7 @@ def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options, a
     ref = model.reference(theta[1], theta[2])
     z0 = jnp.where(ok & finite, z0, jnp.nan)
     a0 = theta[0] if a0 is None else a0
-    reached = reach(model, inverse, stop(z0), stop((a0, *ref)), stop(theta), opts)
+    reached = continuation(model, inverse, stop(z0), stop((a0, *ref)), stop(theta), opts)
     t, status, it = reached.t, reached.status, reached.iterations
     status = jnp.where(ok, status, start)
     status = jnp.where(finite, status, Status.INVALID_INPUT)

@@ -31,14 +31,14 @@ class Status(IntEnum):
 
 _MESSAGES = {
     Status.CONVERGED: "converged under the full loads to a stable equilibrium (reduced Hessian positive definite) "
-    "that the model admits (3-PUPS: taut cables, compressed actuators)",
+    "with every cable taut and every actuator or compression-only bar compressed",
     Status.MAX_STEPS: "Newton's method did not converge from the warm start",
     Status.NONFINITE: "the iteration produced a non-finite value",
     Status.OUTSIDE_WORKSPACE: "no reference equilibrium exists for these inputs (outside the workspace)",
     Status.UNSTABLE: "the equilibrium is not stable (reduced Hessian not positive definite); load_factor says how "
     "much of the load was reached",
     Status.CABLE_SLACK: "a cable went slack (non-positive tension)",
-    Status.ACTUATOR_IN_TENSION: "an actuator went into tension",
+    Status.ACTUATOR_IN_TENSION: "an actuator or a compression-only bar went into tension",
     Status.FOLD: "load continuation could not proceed: the branch folds (no nearby equilibrium)",
     Status.JUMP: "load continuation could not proceed: the equilibrium jumps to another branch",
     Status.INVALID_INPUT: "non-finite inputs, parameters or loads",
