@@ -7,7 +7,6 @@ input, tension-only top springs, masses, gravity and node loads."""
 
 import math
 
-import jax
 import numpy as np
 import pytest
 from tensejax.structure import Builder
@@ -71,10 +70,10 @@ def loaded_inputs(t, n=16, seed=0):
 
 
 def test_padding_is_exact(both):
-    """Equilibria, member forces and lengths, statuses, load factors, stability margins, compliance, frequencies
-    and derivatives are the same in the structure's own bucket and in a larger one, to 1e-12; so are the
-    reference equilibrium and the relaxation of perturbed drawings. (Every batch here is of 16 points: one
-    chunk program per analysis and bucket.)"""
+    """Equilibria, member forces and lengths, multipliers, statuses, load factors, stability margins and
+    compliance are the same in the structure's own bucket and in a larger one, to 1e-12, and so is the
+    reference equilibrium relaxed from the drawing. (The modes, derivatives and relaxed drawings of padded
+    structures are checked against independent models in test_structures.py.)"""
     t, big = both
     np.testing.assert_allclose(big.z_ref, t.z_ref, atol=1e-12)
     ell, f = loaded_inputs(t)
@@ -88,24 +87,6 @@ def test_padding_is_exact(both):
 
     ca, cb = (tensegrity.compliance(x, ["T0", "T2"], ell, loads=f) for x in (t, big))
     np.testing.assert_allclose(ca.full, cb.full, atol=1e-12)
-
-    ma, mb = (analyses.modes(x, ell, loads=f) for x in (t, big))
-    assert ma.omega2.shape == mb.omega2.shape == (len(ell), t.layout.n_q - len(t.layout.constraints))
-    np.testing.assert_allclose(ma.omega2, mb.omega2, rtol=1e-12)
-    np.testing.assert_array_equal(ma.status, mb.status)
-
-    def output(x, ell):
-        return tensegrity.solve(x, ell, loads=f).output[:, 2]
-
-    ja, jb = (jax.jacfwd(lambda u, x=x: output(x, u))(ell) for x in (t, big))
-    np.testing.assert_allclose(ja, jb, atol=1e-12)
-    assert np.all(np.isfinite(ja)) and np.any(ja != 0)
-
-    rng = np.random.default_rng(1)
-    drawn = t.structure.positions + rng.normal(scale=0.05, size=(len(ell),) + t.structure.positions.shape)
-    da, db = tensegrity.from_drawings(t, drawn), tensegrity.from_drawings(big, drawn)
-    np.testing.assert_array_equal(da.status, db.status)
-    np.testing.assert_allclose(da.nodes, db.nodes, atol=1e-12)
 
 
 def test_a_second_structure_of_a_bucket_compiles_nothing(both):
