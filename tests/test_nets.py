@@ -21,13 +21,15 @@ SOLVE = textwrap.dedent(
     import json, sys
     import numpy as np
     from tensejax import structure, tensegrity
-    m = int(sys.argv[1])
-    t = tensegrity.prepare(structure.net(m, m))
-    e = tensegrity.solve(t)
-    print(json.dumps({"status": int(e.status), "reference": int(t.status), "nodes": np.asarray(e.nodes).tolist(),
-                      "unknowns": t.model.n_q + t.model.n_constraints,
-                      "peak_mib": next(int(line.split()[1]) for line in open("/proc/self/status")
-                                       if line.startswith("VmHWM:")) / 1024}))
+    out = {}
+    for m in json.loads(sys.argv[1]):
+        t = tensegrity.prepare(structure.net(m, m))
+        e = tensegrity.solve(t)
+        out[m] = {"status": int(e.status), "reference": int(t.status), "nodes": np.asarray(e.nodes).tolist(),
+                  "unknowns": t.model.n_q + t.model.n_constraints}
+    peak = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM:"))
+    out["peak_mib"] = peak / 1024
+    print(json.dumps(out))
     """
 )
 
@@ -55,17 +57,18 @@ def exact(s: structure.Structure) -> np.ndarray:
     return x
 
 
-@pytest.mark.parametrize("m", [6, 11, 16])
-def test_a_net_solves_with_default_arguments(m):
-    """6 x 6, 11 x 11 and 16 x 16 nets (48, 243 and 588 free coordinates): converged, equal to the exact linear
-    solution to 1e-9, within the memory bound (the 16 x 16 net asked XLA for 393 GiB when every solve was a
-    chunk of 256 copies of its point)."""
-    done = subprocess.run([sys.executable, "-c", SOLVE, str(m)], capture_output=True, text=True, timeout=900)
+def test_nets_solve_with_default_arguments():
+    """6 x 6, 11 x 11 and 16 x 16 nets (48, 243 and 588 free coordinates), one after another in one fresh
+    interpreter: each converged and equal to the exact linear solution to 1e-9, the interpreter's peak within the
+    bound (the 16 x 16 net asked XLA for 393 GiB when every solve was a chunk of 256 copies of its point)."""
+    sizes = [6, 11, 16]
+    done = subprocess.run([sys.executable, "-c", SOLVE, json.dumps(sizes)], capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
     r = json.loads(done.stdout.strip().splitlines()[-1])
-    assert r["reference"] == r["status"] == 0
-    np.testing.assert_allclose(np.asarray(r["nodes"]), exact(structure.net(m, m)), rtol=0, atol=1e-9)
-    assert r["peak_mib"] < PEAK_MIB, r
+    for m in sizes:
+        assert r[str(m)]["reference"] == r[str(m)]["status"] == 0
+        np.testing.assert_allclose(np.asarray(r[str(m)]["nodes"]), exact(structure.net(m, m)), rtol=0, atol=1e-9)
+    assert r["peak_mib"] < PEAK_MIB, r["peak_mib"]
 
 
 def test_a_structure_that_does_not_fit_is_refused_in_one_line(monkeypatch, tmp_path, capsys):
