@@ -23,10 +23,10 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.optimize
 from report import emit, machine  # benchmarks/report.py, beside this script
-from tensejax.loads import MAX_CORRECTION, allowable_forces, default_grid, direction
 
 import tensejax
 from tensejax.engine.kkt import actuator_force, kkt_residual
+from tensejax.loads import MAX_CORRECTION, allowable_forces, default_grid, direction
 from tensejax.models.pups3 import MODEL, Loads
 
 RHO = jnp.array([2.0, 2.0, 2.0])

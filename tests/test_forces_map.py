@@ -12,12 +12,12 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
-from tensejax.slices import force_map
 
 from tensejax import Params, inverse
 from tensejax.analyses.limit import SMOOTH_LIMITS
 from tensejax.cli import run
 from tensejax.models import pups3_closed as closed
+from tensejax.slices import force_map
 
 Z = 2.0
 RUN_HERE = "<!-- run by tests/test_forces_map.py -->"

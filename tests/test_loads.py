@@ -12,7 +12,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
-from tensejax.loads import REASONS, allowable_forces, continuation_options, default_grid, direction
 
 import tensejax
 from tensejax import Params, Status, loads
@@ -20,6 +19,7 @@ from tensejax.analyses.limit import limit_load
 from tensejax.cli import run
 from tensejax.engine.continuation import FOLD_APPROACH, fold_approach
 from tensejax.engine.kkt import kkt_matrix, kkt_residual
+from tensejax.loads import REASONS, allowable_forces, continuation_options, default_grid, direction
 from tensejax.models.pups3 import MODEL, Loads
 
 import helpers

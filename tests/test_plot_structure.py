@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 from matplotlib.colors import to_rgba
-from tensejax.structure import Builder
 
 from tensejax import Equilibrium, Status, plot
+from tensejax.structure import Builder
 
 
 def prism_equilibrium():

@@ -16,12 +16,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from tensejax.loads import direction
 
 import tensejax as tj
 from tensejax import design, stability, stiffness
 from tensejax.analyses.statics import validate_params
 from tensejax.cli import run
+from tensejax.loads import direction
 
 M = 0.002  # m g = 0.0196 K: gravity makes the equilibrium depend on K
 GOOD = np.array([[2.0, 2.1, 1.9], [2.2, 2.0, 2.0], [1.8, 1.9, 2.0]])

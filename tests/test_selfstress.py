@@ -11,12 +11,12 @@ from importlib.resources import files
 
 import numpy as np
 import pytest
-from tensejax.selfstress import selfstress
-from tensejax.structure import Builder, load
 
 from tensejax import Status, tensegrity
 from tensejax.cli.app import run
 from tensejax.models import nodal
+from tensejax.selfstress import selfstress
+from tensejax.structure import Builder, load
 
 EXAMPLES = files("tensejax") / "structures" / "examples"
 PLANE = {"plane": [0.0, 0.0, 1.0]}

@@ -9,11 +9,11 @@ import math
 
 import numpy as np
 import pytest
-from tensejax.structure import Builder
 
 import tensejax as tj
 from tensejax import analyses, tensegrity
 from tensejax.models import nodal
+from tensejax.structure import Builder
 
 import helpers
 

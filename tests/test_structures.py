@@ -12,12 +12,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from tensejax.structure import Builder, from_dict
 
 import tensejax as tj
 from tensejax import analyses, stiffness, tensegrity
 from tensejax.cli import run
 from tensejax.models.nodal import StructureParams
+from tensejax.structure import Builder, from_dict
 
 import helpers
 

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.linalg
-from tensejax.vibrations import frequency_map, modes, pups3_mass_matrix
 
 from tensejax import Params, Status, jit, plot
 from tensejax.cli import run
 from tensejax.models import pups3
 from tensejax.models.pups3 import MODEL, Loads
+from tensejax.vibrations import frequency_map, modes, pups3_mass_matrix
 
 import helpers
 
