@@ -285,7 +285,23 @@ BAD = {
     "unknown support": ({"supports": {"A": "welded"}}, "supports.A"),
     "zero support direction": ({"supports": {"A": {"line": [0, 0, 0]}}}, "supports.A"),
     "input not given": ({"members": [{"name": "m", "type": "bar", "nodes": ["A", "B"], "length": "r"}]}, "'r'"),
-    "empty output": ({"output": []}, "'output'"),
+    "output not a list": ({"output": "A"}, "'output'"),
+    "elastic bar with a length": (
+        {"members": [{"name": "m", "type": "bar", "nodes": ["A", "B"], "EA": 10, "length": 1}]},
+        "'m'",
+    ),
+    "rest length of a rigid bar": (
+        {"members": [{"name": "m", "type": "bar", "nodes": ["A", "B"], "rest_length": 1}]},
+        "'m'",
+    ),
+    "rest length and prestress": (
+        {"members": [{"name": "m", "type": "cable", "nodes": ["A", "B"], "EA": 1, "rest_length": 1, "prestress": 1}]},
+        "'m'",
+    ),
+    "prestress beyond EA": (
+        {"members": [{"name": "m", "type": "cable", "nodes": ["A", "B"], "EA": 1, "prestress": -2}]},
+        "'m'",
+    ),
 }
 
 

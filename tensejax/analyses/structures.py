@@ -11,6 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..engine.batch import DEFAULT_CHUNK, Point, map_points
+from ..engine.linalg import eigh
+from ..engine.model import Model
 from ..engine.solution import Status
 from ..models import nodal
 from . import loads, tensegrity, vibrations
@@ -77,6 +79,24 @@ def _modes(model, q, lam, u, p, f, rods):
     return vibrations.natural_modes(model, mass, q, lam, u, p, f)
 
 
+def _free_modes(model, centre, combos, rows, q, lam, u, p, f, rods):
+    """:func:`_modes` of a structure that may move rigidly: its r rigid motions at the equilibrium (``combos`` of
+    the rigid fields about ``centre``, :func:`tensejax.models.nodal.rigid_motions`) first, omega^2 = 0 and unit
+    modal mass, then the elastic modes, M-orthogonal to them: the gauge constraints (placed by ``rows`` (C, r))
+    are replaced by M-orthogonality to the rigid motions, so that the elastic frequencies are those of the free
+    structure."""
+    d = model.data
+    M = nodal.mass_matrix(d, u, p, rods)
+    S = d.T.T @ (nodal.rigid_fields(nodal.positions(d, q), centre) @ combos)  # (n_q, r) the rigid motions in q
+    ortho = (M @ S).T
+    ortho = ortho / jnp.linalg.norm(ortho, axis=1, keepdims=True)
+    linear = d.linear * (1.0 - jnp.sum(rows, axis=1))[:, None] + rows @ ortho
+    w2, shapes = _modes(Model(model.kind, d._replace(linear=linear)), q, lam, u, p, f, rods)
+    g, Q = eigh(S.T @ M @ S)
+    rigid = (S @ Q / jnp.sqrt(g)).T
+    return jnp.concatenate([jnp.zeros(len(g)), w2]), jnp.concatenate([rigid, shapes])
+
+
 def modes(
     t: Tensegrity, inputs=None, *, params=None, loads=None, rod_masses=None, criterion: str | None = None
 ) -> vibrations.Modes:
@@ -85,7 +105,9 @@ def modes(
     bars and cables (:func:`tensejax.vibrations.natural_modes`), M from the node masses and, with
     ``rod_masses`` (member name -> mass), members as uniform thin rods. M must be positive definite on
     the tangent space (every moving node carries mass or is carried by a massive rod): elsewhere the
-    frequencies are NaN and the status INVALID_INPUT."""
+    frequencies are NaN and the status INVALID_INPUT. A structure that may move rigidly
+    (:func:`tensejax.models.nodal.rigid_motions`; six motions when free-standing) has those first, with
+    omega = 0 and ``rigid`` true; its elastic modes are those of the free structure (M-orthogonal to them)."""
     rods = np.zeros(t.bucket.members)
     for name, m in (rod_masses or {}).items():
         if not (np.isfinite(m) and m >= 0):
@@ -97,12 +119,20 @@ def modes(
     lay = t.layout
     rods = np.broadcast_to(rods, shape + rods.shape)
     args = (lay.pad_q(e.q), lay.pad_lam(e.lam), e.rho, lay.pad_params(p), lay.pad_loads(f), rods)
-    w2, shapes = map_points(Point(_modes), args, shape, tensegrity.chunk_of(t, DEFAULT_CHUNK), shared=(t.model,))
-    k = lay.n_q - len(lay.constraints)  # the structure's own modes come first
+    chunk, r = tensegrity.chunk_of(t, DEFAULT_CHUNK), len(lay.gauge)
+    if r:
+        rows = np.zeros((t.bucket.constraints, r))
+        rows[np.arange(lay.pinned, lay.first), np.arange(r)] = 1.0
+        shared = (t.model, t.structure.positions.mean(axis=0), lay.combos, rows)
+        w2, shapes = map_points(Point(_free_modes), args, shape, chunk, shared=shared)
+    else:
+        w2, shapes = map_points(Point(_modes), args, shape, chunk, shared=(t.model,))
+    k = lay.n_q - len(lay.constraints)  # the structure's own modes come first (its rigid motions before them)
     w2, shapes = w2[..., :k], shapes[..., :k, lay.coordinates]
+    rigid = np.arange(k) < r
     ok = e.status == Status.CONVERGED
     massive = jnp.all(jnp.isfinite(w2), axis=-1)
-    stable = ok & massive & jnp.all(w2 > 0, axis=-1)
+    stable = ok & massive & jnp.all((w2 > 0) | rigid, axis=-1)
     omega = jnp.where(stable[..., None], jnp.sqrt(jnp.where(stable[..., None], w2, 1.0)), jnp.nan)
     status = jnp.where(ok & ~massive, Status.INVALID_INPUT, jnp.where(ok & ~stable, Status.UNSTABLE, e.status))
     return vibrations.Modes(
@@ -112,4 +142,5 @@ def modes(
         jnp.where(stable[..., None, None], shapes, jnp.nan),
         status.astype(jnp.int32),
         e,
+        jnp.broadcast_to(jnp.asarray(rigid), w2.shape),
     )

@@ -111,7 +111,8 @@ def _prepared(text: str, opts: Options, bucket) -> Tensegrity:
     s = description.from_dict(json.loads(text))
     lay = nodal.layout(s, bucket)
     params, loads, u = nodal.params_of(s), jnp.asarray(s.loads, dtype=float), nodal.inputs_of(s)
-    n, P = lay.bucket.coordinates, lay.pinned
+    refuse_unbalanced(lay, loads, params)
+    n, P = lay.bucket.coordinates, lay.first
     r = _relax(
         nodal.model(lay), np.zeros(n), u, lay.pad_params(params), lay.pad_loads(loads),
         _scales(s), option_values(opts),
@@ -167,10 +168,21 @@ def node_loads(t: Tensegrity, loads) -> jax.Array:
     return f
 
 
+def refuse_unbalanced(lay: nodal.Layout, loads, params: StructureParams) -> None:
+    """ValueError where a structure that may move rigidly gets loads that are not self-balanced
+    (:func:`tensejax.models.nodal.unbalanced`); traced loads or parameters are not checked."""
+    if any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves((loads, params.mass, params.gravity))):
+        return
+    why = nodal.unbalanced(lay, loads, params.mass, params.gravity)
+    if why:
+        raise ValueError(why)
+
+
 def broadcast(t: Tensegrity, u, params, loads):
     """Inputs (..., n_inputs), params (None: the described ones) and node loads (..., N, 3) broadcast to
-    one batch shape, returned with it."""
+    one batch shape, returned with it (loads that a structure free to move rigidly cannot carry are refused)."""
     params = t.params if params is None else StructureParams(*(jnp.asarray(v, dtype=float) for v in params))
+    refuse_unbalanced(t.layout, loads, params)
     shape = jnp.broadcast_shapes(
         u.shape[:-1],
         loads.shape[:-2],
@@ -293,9 +305,20 @@ def _response(model, nodes, q, lam, u, p, f, ok):
     return jnp.where(ok, node_response(model, node_map, q, lam, u, *detached_unless(ok, (p, f))), jnp.nan)
 
 
+#: a structure free to move rigidly is UNBALANCED where its gauge holds it with more than this fraction of its
+#: largest member force (the solver's residual is some 1e-12 of it)
+GAUGE_TOLERANCE = 1e-7
+
+
 def _result(t: Tensegrity, e: Equilibrium) -> Equilibrium:
-    """The structure's own entries of a padded solve's equilibrium ``e``."""
-    return t.layout.unpad(e)
+    """The structure's own entries of a padded solve's equilibrium ``e``; UNBALANCED where the gauge of a structure
+    free to move rigidly carries a load."""
+    lay = t.layout
+    if len(lay.gauge):
+        scale = jnp.max(jnp.abs(e.member_force), axis=-1)
+        held = nodal.gauge_reaction(lay, e.lam) > GAUGE_TOLERANCE * scale
+        e = e._replace(status=jnp.where((e.status == Status.CONVERGED) & held, Status.UNBALANCED, e.status))
+    return lay.unpad(e)
 
 
 def require_reference(t: Tensegrity) -> None:
@@ -349,6 +372,8 @@ def inverse(
     ``x`` (..., 3), by continuation of the output along the straight path from the reference. Needs
     as many inputs as output coordinates (3)."""
     require_reference(t)
+    if not t.structure.output:
+        raise ValueError(f"inverse statics needs an output: structure {t.structure.name!r} names no 'output' node")
     if len(t.structure.inputs) != 3:
         raise ValueError(
             f"inverse statics needs 3 inputs (one per output coordinate); {t.structure.name!r} has "
@@ -394,6 +419,28 @@ def compliance(
     c = map_points(Point(_response), args, shape, chunk_of(t, chunk), shared=(t.model, index))
     blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)
     return Compliance(c, blocks, _result(t, e), e.status)
+
+
+def reactions(t: Tensegrity, e: Equilibrium, *, params: StructureParams | None = None, loads=None) -> jax.Array:
+    """The forces (..., N, 3) that the supports exert on the nodes at the equilibria ``e`` of ``solve(t, ...)``
+    under the same ``params`` and ``loads``: what balances the loads, the nodes' weights and the members' forces
+    at each node (zero, to the solver's tolerance, at a node that no support holds). A structure free to move
+    rigidly is held by its gauge (:func:`tensejax.models.nodal.rigid_motions`), whose reactions are zero when its
+    loads are self-balanced."""
+    s = t.structure
+    f = node_loads(t, loads)
+    p = t.params if params is None else StructureParams(*(jnp.asarray(v, dtype=float) for v in params))
+    batch = e.rho.shape[:-1]
+    mass = jnp.stack(
+        [e.rho[..., s.input_names.index(m)] if isinstance(m, str) else jnp.broadcast_to(p.mass[..., k], batch)
+         for k, m in enumerate(s.masses)], axis=-1)  # fmt: skip
+    C = np.zeros((len(s.members), len(s.node_names)))
+    C[np.arange(len(s.members)), [m.j for m in s.members]] = 1.0
+    C[np.arange(len(s.members)), [m.i for m in s.members]] = -1.0
+    d = jnp.einsum("mn,...nk->...mk", C, e.nodes)
+    pull = e.member_force[..., None] * d / e.member_length[..., None]  # tension pulls node i towards j
+    weight = mass[..., None] * jnp.asarray(p.gravity)[..., None, :]
+    return jnp.einsum("mn,...mk->...nk", C, pull) - f - weight
 
 
 def _relaxed(opts, model, scales, q0):

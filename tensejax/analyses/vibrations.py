@@ -128,7 +128,9 @@ class Modes(NamedTuple):
     omega2 (..., k): omega^2, ascending; omega (..., k) in rad/s and frequencies_hz (..., k) =
     omega / 2 pi, NaN where omega^2 < 0 or the equilibrium failed; modes (..., k, 9): mode shapes in q,
     unit modal mass; status (...): the equilibrium's :class:`~tensejax.engine.solution.Status`, UNSTABLE
-    where some omega^2 <= 0; equilibrium: the :class:`~tensejax.engine.solution.Equilibrium`.
+    where some omega^2 <= 0 (rigid-body modes aside); equilibrium: the
+    :class:`~tensejax.engine.solution.Equilibrium`; rigid (..., k): the rigid-body modes (omega = 0) of a
+    structure free to move rigidly, none for the 3-PUPS.
     """
 
     omega2: jax.Array
@@ -137,6 +139,7 @@ class Modes(NamedTuple):
     modes: jax.Array
     status: jax.Array
     equilibrium: Equilibrium
+    rigid: jax.Array
 
 
 def validate_mass(params: Params, payload) -> None:
@@ -180,7 +183,8 @@ def modes_at(e: Equilibrium, params: Params = Params(), *, forces=None, tripod=N
     omega = jnp.sqrt(jnp.where(stable[..., None], w2, 1.0)) * nan
     status = jnp.where(ok & ~stable, Status.UNSTABLE, e.status).astype(jnp.int32)
     w2 = jnp.where(ok[..., None], w2, jnp.nan)
-    return Modes(w2, omega, omega / (2 * math.pi), shapes * nan[..., None], status, e)
+    rigid = jnp.zeros(w2.shape, dtype=bool)
+    return Modes(w2, omega, omega / (2 * math.pi), shapes * nan[..., None], status, e, rigid)
 
 
 def payload_weight(params: Params, payload) -> jax.Array:

@@ -42,8 +42,10 @@ def equilibrium_dict(e) -> dict:
     }
 
 
-def structure_dict(t, e) -> dict:
-    """The JSON object of one equilibrium of a structure (keys of ``tensejax solve --structure --json``)."""
+def structure_dict(t, e, loads=None) -> dict:
+    """The JSON object of one equilibrium of a structure (keys of ``tensejax solve --structure --json``), reached
+    under ``loads`` (None: the described ones); ``output`` null for a structure that names none."""
+    from ..analyses import tensegrity
     from ..engine.solution import Status
 
     s = t.structure
@@ -57,7 +59,8 @@ def structure_dict(t, e) -> dict:
             {"name": m.name, "type": m.type, "length": float(length), "force": float(force)}
             for m, length, force in zip(s.members, np.asarray(e.member_length), np.asarray(e.member_force), strict=True)
         ],
-        "output": e.output,
+        "output": e.output if s.output else None,
+        "reactions": dict(zip(s.node_names, np.asarray(tensegrity.reactions(t, e, loads=loads)), strict=True)),
         "residual": float(e.residual),
         "min_reduced_hessian_eig": float(e.min_reduced_hessian_eig),
         "stable": bool(e.stable),
@@ -70,7 +73,7 @@ def _cmd_structure(args) -> int:
 
     t, inputs, loads = structure_from(args)
     e = tensegrity.solve(t, inputs, loads=loads, criterion=args.criterion)
-    d = structure_dict(t, e)
+    d = structure_dict(t, e, loads)
     if args.plot:
         from ..views import plot
 
@@ -115,7 +118,9 @@ def add_solve(sub) -> None:
         "With --structure FILE: the equilibrium of any described structure at its inputs (--input NAME=VALUE) "
         "and node loads (--force NODE FX FY FZ, NODE a node name), by continuation from the equilibrium found "
         "from the drawing; JSON keys status, message, nodes, members (name, type, length, force: tension "
-        "positive), output, residual, min_reduced_hessian_eig, stable, load_factor. "
+        "positive), output (null where the structure names none), reactions (node -> the force its support exerts), "
+        "residual, min_reduced_hessian_eig, stable, load_factor. A structure without supports (free-standing) is "
+        "held by conditions on its mean displacement and rotation; its loads must be self-balanced. "
         "Exit 0: converged to a stable equilibrium; 3: none found (the status says why); 2: invalid input.",
     )
     p.add_argument(

@@ -23,6 +23,7 @@ class Status(IntEnum):
     INVALID_INPUT = 9
     SADDLE = 10
     MAX_TRIPS = 11
+    UNBALANCED = 12
 
     @property
     def message(self) -> str:
@@ -45,6 +46,8 @@ _MESSAGES = {
     Status.SADDLE: "an equilibrium under the full loads, accepted by the paper's criterion, but not a minimum: "
     "the reduced Hessian is not positive definite",
     Status.MAX_TRIPS: "continuation ran out of Options.max_trips before reaching the full loads",
+    Status.UNBALANCED: "the loads are not self-balanced at the equilibrium: a structure free to move rigidly is "
+    "held there only by its gauge (its mean displacement and rotation), which carries their moment",
 }
 
 

@@ -23,12 +23,17 @@ every structure of a bucket:
 - a padded constraint ``c`` pins a padded coordinate, ``phi_c = q_c``: the constraints are ordered padded
   first, so padded constraint c pins coordinate c, and its multiplier is 0 at every equilibrium (the
   KKT matrix holds the block [[1, 1], [1, 0]] for the pair, decoupled from the rest);
+- a structure whose supports leave it rigid-body motions (:func:`rigid_motions`; six for a free-standing
+  one) holds them by as many linear constraints ``g_r^T q = 0`` after the padded ones (the *gauge*: the
+  nodes' mean displacement and mean rotation along those motions stay zero); their multipliers are the
+  gauge's reactions, zero when the loads are self-balanced (:func:`unbalanced` refuses loads that do work
+  on a rigid motion);
 - every padded coordinate has the energy q^2 / 2 and no load, so it stays 0; those not pinned are
   directions of the tangent space, decoupled with curvature 1, which the eigenvalue tests set aside
   (:meth:`~tensejax.engine.model.Model.padded`).
 
 The coordinates are ordered [pinned padding, the structure's own, free padding], the multipliers
-[padding, the structure's own]: every elimination of the engine (LU, Householder bases, symmetric pivots)
+[padding, gauge, the structure's own]: every elimination of the engine (LU, Householder bases, symmetric pivots)
 then meets the padding as exact, separate blocks.
 
 The reference problem is the described one (its inputs, parameters and loads); its equilibrium comes
@@ -79,6 +84,46 @@ def support_basis(kind: str, direction) -> np.ndarray:
     return np.stack([e1, np.cross(d, e1)], axis=1)
 
 
+def node_map(s: Structure) -> np.ndarray:
+    """The structure's own coordinate map (3N, n_q): node displacements = T q, the bases B_k in the rows of
+    node k."""
+    bases = [support_basis(kind, d) for kind, d in s.supports]
+    T = np.zeros((3 * len(bases), sum(B.shape[1] for B in bases)))
+    col = 0
+    for k, B in enumerate(bases):
+        T[3 * k : 3 * k + 3, col : col + B.shape[1]] = B
+        col += B.shape[1]
+    return T
+
+
+def rigid_fields(x, centre):
+    """The six rigid-body velocity fields (3N, 6) of nodes at x (N, 3): translations along x, y, z and rotations
+    about the axes through ``centre`` (numpy or jax.numpy, as x)."""
+    xp = jnp if isinstance(x, jax.Array) else np
+    r = x - centre
+    zero, one = xp.zeros(x.shape[0]), xp.ones(x.shape[0])
+    fields = [xp.stack([one, zero, zero], 1), xp.stack([zero, one, zero], 1), xp.stack([zero, zero, one], 1)]
+    fields += [xp.stack([zero, -r[:, 2], r[:, 1]], 1), xp.stack([r[:, 2], zero, -r[:, 0]], 1),
+               xp.stack([-r[:, 1], r[:, 0], zero], 1)]  # fmt: skip
+    return xp.stack([f.reshape(-1) for f in fields], axis=1)
+
+
+def rigid_motions(s: Structure) -> tuple[np.ndarray, np.ndarray]:
+    """The rigid-body motions that the supports of ``s`` allow: an orthonormal basis G (r, n_q) of their
+    coordinates q (0 <= r <= 6: six for a structure without supports, fewer on lines and planes, none once it
+    is held), and the combinations A (6, r) of the rigid fields about the drawn centroid
+    (:func:`rigid_fields`) that they are, G^T = T^T V A: the fields that every node's support lets it follow
+    (at any position on its support, for the centre stays the drawn centroid)."""
+    T, V = node_map(s), rigid_fields(s.positions, s.positions.mean(axis=0))
+    scale = max(1.0, float(np.max(np.abs(V))))
+    # combinations a of the six fields with V a in the range of T (orthonormal columns): (I - T T^T) V a = 0
+    _, sv, Wt = np.linalg.svd(V - T @ (T.T @ V))
+    a = Wt[np.sum(sv > 1e-9 * scale) :].T
+    U, sv, Wt = np.linalg.svd(T.T @ (V @ a), full_matrices=False)
+    keep = sv > 1e-9 * scale
+    return U[:, keep].T, a @ Wt[keep].T / sv[keep]
+
+
 def size_step(n: int) -> int:
     """The smallest size of the ladder 4, 5, 6, 7, 8, 10, 12, 14, 16, 20, ... (four steps to an octave) that holds
     n: padding costs at most a quarter again. The sizes of the KKT system (coordinates, constraints), whose
@@ -112,9 +157,10 @@ def bucket_of(s: Structure) -> Bucket:
     """The smallest :class:`Bucket` of ``s``: coordinates and constraints on the ladder of :func:`size_step`,
     nodes and springs on that of :func:`cheap_step`."""
     n_q = sum(support_basis(kind, d).shape[1] for kind, d in s.supports)
-    springs = sum(m.type == "spring" for m in s.members)
-    constraints = size_step(len(s.members) - springs)
-    pinned = constraints - (len(s.members) - springs)
+    springs = sum(m.elastic for m in s.members)
+    gauge = len(rigid_motions(s)[0])
+    constraints = size_step(len(s.members) - springs + gauge)
+    pinned = constraints - (len(s.members) - springs) - gauge
     return Bucket(
         nodes=cheap_step(len(s.node_names)),
         coordinates=size_step(n_q + pinned),
@@ -130,8 +176,9 @@ class Data(NamedTuple):
     (N, 3) and the coordinate map ``T`` (3N, n_q), x = p + T q (the bases B_k in the rows of node k);
     ``padded`` (n_q,), 1 for padding coordinates; springs: incidence ``springs`` (S, N) (d = x_j - x_i as
     its row times x), ``tension_only``; constraints: incidence ``constraints`` (C, N), ``cable``,
-    ``compression_only``, ``pinned`` (1 for padding); every member's incidence ``members`` (M, N), and where
-    springs and constraints sit in member order (``spring_member``, ``constraint_member``; M for padding);
+    ``compression_only``, ``linear`` (C, n_q), the linear part of each (a padded pin, the gauge); every member's
+    incidence ``members`` (M, N), and where springs and constraints sit in member order (``spring_member``,
+    ``constraint_member``; M for padding);
     ``src``, a :class:`StructureParams` of the input index that drives each entry (-1: none); ``output``
     (N,), the weights of the effector point; the reference problem ``q_ref``, ``u_ref``, ``params_ref`` and
     ``loads_ref``. Dense matrices: the dense linear algebra of the engine needs no less."""
@@ -144,7 +191,7 @@ class Data(NamedTuple):
     constraints: jax.Array
     cable: jax.Array
     compression_only: jax.Array
-    pinned: jax.Array
+    linear: jax.Array
     members: jax.Array
     spring_member: jax.Array
     constraint_member: jax.Array
@@ -174,19 +221,26 @@ def _xp(tree):
 class Layout:
     """Where a structure's own entries sit in its padded arrays (static, numpy), and the padding and
     unpadding of what the user gives and reads: ``pinned`` padding coordinates and constraints first, then
-    the structure's ``n_q`` coordinates and its constraints."""
+    the gauge constraints, the structure's ``n_q`` coordinates and its constraints."""
 
     structure: Structure
     bucket: Bucket
     n_q: int  # the structure's own free coordinates
     pinned: int  # padding constraints, each pinning a padding coordinate (the first ones)
-    springs: np.ndarray  # member indices of the springs
-    constraints: np.ndarray  # member indices of bars and cables
+    springs: np.ndarray  # member indices of the springs (and elastic bars and cables)
+    constraints: np.ndarray  # member indices of rigid bars and cables
+    gauge: np.ndarray  # (r, n_q): the rigid motions the supports allow (:func:`rigid_motions`)
+    combos: np.ndarray  # (6, r): the same as combinations of the rigid fields about the drawn centroid
 
     @property
     def coordinates(self) -> slice:
         """The structure's own coordinates in the padded q."""
         return slice(self.pinned, self.pinned + self.n_q)
+
+    @property
+    def first(self) -> int:
+        """Where the structure's own constraints start among the padded ones (after padding and gauge)."""
+        return self.pinned + len(self.gauge)
 
     def pad_params(self, p: StructureParams) -> StructureParams:
         """User parameters (any leading batch axes) padded to the bucket with zeros, the padding constraints
@@ -219,9 +273,9 @@ class Layout:
         m, members = len(self.constraints), len(s.members)
         return e._replace(
             q=e.q[..., self.coordinates],
-            lam=e.lam[..., self.pinned : self.pinned + m],
+            lam=e.lam[..., self.first : self.first + m],
             nodes=e.nodes[..., : len(s.node_names), :],
-            cable_tension=e.cable_tension[..., self.pinned : self.pinned + m],
+            cable_tension=e.cable_tension[..., self.first : self.first + m],
             spring_length=e.spring_length[..., : len(self.springs)],
             member_length=e.member_length[..., :members],
             member_force=e.member_force[..., :members],
@@ -234,10 +288,11 @@ class Layout:
         return xp.pad(q, [(0, 0)] * (q.ndim - 1) + [(self.pinned, self.bucket.coordinates - self.coordinates.stop)])
 
     def pad_lam(self, lam):
-        """The structure's own multipliers (..., m) in the padded lambda (zeros for the padding, first)."""
+        """The structure's own multipliers (..., m) in the padded lambda (zeros for the padding and the gauge,
+        first)."""
         xp = _xp(lam)
         lam = xp.asarray(lam, dtype=float)
-        return xp.pad(lam, [(0, 0)] * (lam.ndim - 1) + [(self.pinned, 0)])
+        return xp.pad(lam, [(0, 0)] * (lam.ndim - 1) + [(self.first, 0)])
 
 
 def layout(s: Structure, bucket: Bucket | None = None) -> Layout:
@@ -246,13 +301,51 @@ def layout(s: Structure, bucket: Bucket | None = None) -> Layout:
     bucket = least if bucket is None else Bucket(*bucket)
     if bucket.inputs != least.inputs or any(b < a for a, b in zip(least, bucket, strict=True)):
         raise ValueError(f"structure {s.name!r} needs a bucket of at least {tuple(least)}, got {tuple(bucket)}")
-    springs = np.array([k for k, m in enumerate(s.members) if m.type == "spring"], dtype=int)
-    cons = np.array([k for k, m in enumerate(s.members) if m.type != "spring"], dtype=int)
-    n_q = sum(support_basis(kind, d).shape[1] for kind, d in s.supports)
-    pinned = bucket.constraints - len(cons)
+    springs = np.array([k for k, m in enumerate(s.members) if m.elastic], dtype=int)
+    cons = np.array([k for k, m in enumerate(s.members) if not m.elastic], dtype=int)
+    gauge, combos = rigid_motions(s)
+    n_q = gauge.shape[1]
+    pinned = bucket.constraints - len(cons) - len(gauge)
     if bucket.coordinates < n_q + pinned:
         raise ValueError(f"structure {s.name!r} needs at least {n_q + pinned} coordinates in its bucket")
-    return Layout(s, bucket, n_q, pinned, springs, cons)
+    return Layout(s, bucket, n_q, pinned, springs, cons, gauge, combos)
+
+
+def unbalanced(lay: Layout, loads, mass, gravity) -> str | None:
+    """Why the loads (..., N, 3), with the weights of the node masses (..., N) under gravity (..., 3), cannot be
+    carried by a structure that may translate rigidly (:func:`rigid_motions`): the worst point's resultant,
+    where it does work on an allowed translation; None where it does not. (Whether their moment balances
+    depends on the equilibrium's geometry: :data:`~tensejax.engine.solution.Status.UNBALANCED` says where the
+    gauge carries one.)"""
+    if not len(lay.gauge):
+        return None
+    s = lay.structure
+    # the allowed motions that are translations: combinations without rotation
+    _, sv, Wt = np.linalg.svd(lay.combos[3:])
+    shifts = Wt[np.sum(sv > 1e-9) :].T
+    if not shifts.size:
+        return None
+    f = np.asarray(loads, dtype=float) + np.asarray(mass, dtype=float)[..., None] * np.asarray(gravity)[..., None, :]
+    resultant = f.sum(axis=-2)
+    directions = (lay.combos[:3] @ shifts).T  # the allowed translation directions
+    work = np.max(np.abs(resultant @ directions.T), axis=-1)
+    scale = np.sum(np.abs(f), axis=(-2, -1))
+    bad = work > 1e-9 * np.maximum(scale, np.finfo(float).tiny)
+    if not np.any(bad):
+        return None
+    worst = np.unravel_index(np.argmax(np.where(bad, work, -1.0)), bad.shape)
+    where = f" (point {tuple(int(i) for i in worst)})" if bad.ndim else ""
+    return (
+        f"structure {s.name!r} may move rigidly ({len(lay.gauge)} rigid-body motion(s) that its supports allow) and "
+        f"its loads{where} are not self-balanced: their resultant {np.round(resultant[worst], 12).tolist()} pushes "
+        "it along one; support it or balance the loads"
+    )
+
+
+def gauge_reaction(lay: Layout, lam) -> jax.Array:
+    """The largest multiplier (...,) of the gauge constraints in a padded lambda (..., C): what holds a structure
+    free to move rigidly in place, zero where its loads are self-balanced at the equilibrium."""
+    return jnp.max(jnp.abs(lam[..., lay.pinned : lay.first]), axis=-1, initial=0.0)
 
 
 def data(lay: Layout, q_ref=None, u_ref=None, params_ref=None, loads_ref=None) -> Data:
@@ -261,11 +354,10 @@ def data(lay: Layout, q_ref=None, u_ref=None, params_ref=None, loads_ref=None) -
     without q_ref the warm start is the drawing (q = 0), which is not an equilibrium: use it only to relax."""
     s, b = lay.structure, lay.bucket
     T = np.zeros((3 * b.nodes, b.coordinates))
-    col = lay.pinned
-    for k, (kind, d) in enumerate(s.supports):
-        B = support_basis(kind, d)
-        T[3 * k : 3 * k + 3, col : col + B.shape[1]] = B
-        col += B.shape[1]
+    T[: 3 * len(s.node_names), lay.coordinates] = node_map(s)
+    linear = np.zeros((b.constraints, b.coordinates))
+    linear[np.arange(lay.pinned), np.arange(lay.pinned)] = 1.0
+    linear[lay.pinned : lay.first, lay.coordinates] = lay.gauge
     padded = np.ones(b.coordinates)
     padded[lay.coordinates] = 0.0
     sp = [s.members[k] for k in lay.springs]
@@ -286,7 +378,7 @@ def data(lay: Layout, q_ref=None, u_ref=None, params_ref=None, loads_ref=None) -
 
     front = lambda a, n, value=0: _pad_to(a, n, value, front=True)  # noqa: E731
     weights = np.zeros(b.nodes)
-    weights[list(s.output)] = 1.0 / max(len(s.output), 1)
+    weights[list(s.output) or slice(len(s.node_names))] = 1.0 / (len(s.output) or len(s.node_names))
     return Data(
         positions=_pad_to(np.asarray(s.positions, dtype=float), b.nodes),
         T=T,
@@ -296,7 +388,7 @@ def data(lay: Layout, q_ref=None, u_ref=None, params_ref=None, loads_ref=None) -
         constraints=incidence(cs, b.constraints, front=True),
         cable=front(np.array([m.type == "cable" for m in cs], dtype=bool), b.constraints, False),
         compression_only=front(np.array([m.compression_only for m in cs], dtype=bool), b.constraints, False),
-        pinned=front(np.zeros(len(cs)), b.constraints, 1.0),
+        linear=linear,
         members=incidence(s.members, b.members),
         spring_member=_pad_to(lay.springs.astype(np.int32), b.springs, b.members),
         constraint_member=front(lay.constraints.astype(np.int32), b.constraints, b.members),
@@ -322,8 +414,8 @@ def params_of(s: Structure) -> StructureParams:
     def value(v):
         return s.inputs[v] if isinstance(v, str) else v
 
-    sp = [m for m in s.members if m.type == "spring"]
-    cs = [m for m in s.members if m.type != "spring"]
+    sp = [m for m in s.members if m.elastic]
+    cs = [m for m in s.members if not m.elastic]
     return StructureParams(
         stiffness=jnp.array([value(m.stiffness) for m in sp], dtype=float),
         rest_length=jnp.array([value(m.rest_length) for m in sp], dtype=float),
@@ -381,14 +473,14 @@ def energy(d: Data, q, u, params: StructureParams, loads) -> jax.Array:
 
 
 def constraints(d: Data, q, u, params: StructureParams) -> jax.Array:
-    """|d_c|^2 - ell_c^2 (bars and cables); q_c for the padding constraint c."""
+    """|d_c|^2 - ell_c^2 (rigid bars and cables); q_c for the padding constraint c, g_c^T q for a gauge one."""
     p = resolve(d, u, params)
     v = d.constraints @ positions(d, q)
-    return jnp.sum(v * v, axis=-1) - p.length**2 + d.pinned * q[: d.pinned.shape[0]]
+    return jnp.sum(v * v, axis=-1) - p.length**2 + d.linear @ q
 
 
 def output(d: Data, q, u, params) -> jax.Array:
-    """The effector point: the mean of the output nodes."""
+    """The effector point: the mean of the output nodes (of every node where the structure names none)."""
     return d.output @ positions(d, q)
 
 

@@ -6,6 +6,16 @@ offending entry. Node positions are the user's drawing, an initial guess and not
 ``line`` (``plane``) support keeps its node on the line (plane) through the drawn position with that
 direction (normal). Any numeric field of a member (``length``, ``stiffness``, ``rest_length``) or a
 node mass may be the name of an entry of ``inputs``; actuators are bars whose length is an input.
+
+Members as engineers give them: a bar or cable with an axial stiffness ``EA`` is elastic (a spring of
+stiffness ``EA / rest_length``; a cable is then tension-only), its ``rest_length`` given or following from
+its ``prestress``, the force (tension positive) at the drawn length ``l``: ``rest_length = EA l / (EA +
+prestress)``. A spring may give ``prestress`` instead of ``rest_length`` too: ``rest_length = l - prestress /
+stiffness``. Units are the user's, consistent (no unit is assumed): lengths, forces, EA a force.
+
+Supports and an output are optional. A structure whose supports leave it rigid-body motions (a free-standing
+one has six) is held by as many linear conditions on its nodal displacements (:func:`rigid_motions`), which
+carry no force when the loads are self-balanced; loads that are not are refused.
 """
 
 from __future__ import annotations
@@ -21,18 +31,20 @@ MEMBER_TYPES = ("bar", "cable", "spring")
 SUPPORTS = ("free", "fixed", "line", "plane")
 _KEYS = {"name", "nodes", "supports", "members", "masses", "gravity", "loads", "inputs", "output"}
 _MEMBER_KEYS = {
-    "bar": {"name", "type", "nodes", "length", "compression_only"},
-    "cable": {"name", "type", "nodes", "length"},
-    "spring": {"name", "type", "nodes", "stiffness", "rest_length", "tension_only"},
+    "bar": {"name", "type", "nodes", "length", "compression_only", "EA", "rest_length", "prestress"},
+    "cable": {"name", "type", "nodes", "length", "EA", "rest_length", "prestress"},
+    "spring": {"name", "type", "nodes", "stiffness", "rest_length", "tension_only", "prestress"},
 }
 
 
 @dataclass(frozen=True)
 class Member:
-    """One member: ``i``, ``j`` node indices; ``length`` (bar, cable), ``stiffness`` and
-    ``rest_length`` (spring) are numbers or input names. A cable must stay taut; a
-    ``compression_only`` bar must stay compressed (an actuator that can only push); a
-    ``tension_only`` spring carries no force below its rest length (an elastic cable)."""
+    """One member: ``i``, ``j`` node indices; ``length`` (rigid bar, cable), ``stiffness`` and
+    ``rest_length`` (spring, elastic bar or cable) are numbers or input names. A rigid cable must stay taut;
+    a ``compression_only`` bar must stay compressed (an actuator that can only push); a ``tension_only``
+    spring (and an elastic cable) carries no force below its rest length. ``EA`` and ``prestress`` are kept
+    as given (None: not given); an elastic member's ``stiffness`` and ``rest_length`` follow from them
+    (module docstring)."""
 
     name: str
     type: str
@@ -43,6 +55,14 @@ class Member:
     rest_length: float | str | None = None
     tension_only: bool = False
     compression_only: bool = False
+    EA: float | None = None
+    prestress: float | None = None
+
+    @property
+    def elastic(self) -> bool:
+        """Whether the member is a spring of the model (a spring, or a bar or cable with ``EA``); the others are
+        length constraints."""
+        return self.type == "spring" or self.EA is not None
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,7 +70,8 @@ class Structure:
     """A validated description. ``positions`` (N, 3) is the drawing; ``supports[k]`` is
     ``(kind, direction)`` with kind in :data:`SUPPORTS` and a unit direction (line) or normal (plane);
     ``masses`` (N,) numbers or input names; ``loads`` (N, 3); ``output`` node indices whose mean is the
-    effector point; ``inputs`` name -> value, in file order."""
+    effector point (none: no effector, and the mean of every node stands for it); ``inputs`` name -> value, in
+    file order."""
 
     name: str
     node_names: tuple[str, ...]
@@ -91,8 +112,13 @@ class Structure:
         members = []
         for m in self.members:
             d = {"name": m.name, "type": m.type, "nodes": [self.node_names[m.i], self.node_names[m.j]]}
+            given = {"prestress": m.prestress} if m.prestress is not None else {"rest_length": m.rest_length}
             if m.type == "spring":
-                d.update(stiffness=m.stiffness, rest_length=m.rest_length, tension_only=m.tension_only)
+                d.update(stiffness=m.stiffness, **given, tension_only=m.tension_only)
+            elif m.EA is not None:
+                d.update(EA=m.EA, **given)
+                if m.compression_only:
+                    d["compression_only"] = True
             else:
                 d["length"] = m.length
                 if m.compression_only:
@@ -150,6 +176,43 @@ def _object(d, key: str) -> dict:
     if not isinstance(value, dict):
         raise ValueError(f"'{key}' must be an object (name: value), got {type(value).__name__}")
     return value
+
+
+def _member(m: dict, name: str, kind: str, i: int, j: int, drawn: float, inputs: dict) -> Member:
+    """The :class:`Member` of entry ``m`` (validated; ``drawn`` the distance of its nodes in the drawing)."""
+    where = f"member {name!r}"
+    number = lambda key, rule, **kw: _number(m[key], f"{where} {key}", inputs, rule=rule, **kw)  # noqa: E731
+    if "rest_length" in m and "prestress" in m:
+        raise ValueError(f"{where}: give 'rest_length' or 'prestress', not both")
+    prestress = number("prestress", "", allow_input=False) if "prestress" in m else None
+    if kind == "spring":
+        if "stiffness" not in m:
+            raise ValueError(f"{where}: a spring needs a 'stiffness'")
+        k = number("stiffness", "> 0", allow_input=prestress is None)
+        rest = number("rest_length", ">= 0") if "rest_length" in m else 0.0
+        if prestress is not None:
+            rest = drawn - prestress / k
+            if rest < 0:
+                raise ValueError(f"{where}: prestress {prestress} stretches it beyond its drawn length {drawn:g}")
+        return Member(name, kind, i, j, stiffness=k, rest_length=rest, tension_only=m.get("tension_only", False),
+                      prestress=prestress)  # fmt: skip
+    only = {"compression_only": m.get("compression_only", False)}
+    if "EA" not in m:
+        for key in ("rest_length", "prestress"):
+            if key in m:
+                raise ValueError(f"{where}: '{key}' needs an axial stiffness 'EA' (a rigid {kind} has a 'length')")
+        length = m.get("length", drawn)
+        return Member(name, kind, i, j, length=_number(length, f"{where} length", inputs, rule="> 0"), **only)
+    if "length" in m:
+        raise ValueError(f"{where}: an elastic {kind} (with 'EA') takes 'rest_length' or 'prestress', not 'length'")
+    EA = number("EA", "> 0", allow_input=False)
+    rest = number("rest_length", "> 0", allow_input=False) if "rest_length" in m else drawn
+    if prestress is not None:
+        if EA + prestress <= 0:
+            raise ValueError(f"{where}: prestress {prestress} would need a rest length <= 0 (EA = {EA})")
+        rest = EA * drawn / (EA + prestress)
+    return Member(name, kind, i, j, stiffness=EA / rest, rest_length=rest, tension_only=kind == "cable",
+                  EA=EA, prestress=prestress, **only)  # fmt: skip
 
 
 def from_dict(d: dict) -> Structure:
@@ -215,26 +278,8 @@ def from_dict(d: dict) -> Structure:
         for flag in ("tension_only", "compression_only"):
             if not isinstance(m.get(flag, False), bool):
                 raise ValueError(f"{where}: '{flag}' must be true or false")
-        if kind == "spring":
-            if "stiffness" not in m:
-                raise ValueError(f"{where}: a spring needs a 'stiffness'")
-            members.append(
-                Member(
-                    name, kind, i, j,
-                    stiffness=_number(m["stiffness"], f"{where} stiffness", inputs, rule="> 0"),
-                    rest_length=_number(m.get("rest_length", 0.0), f"{where} rest_length", inputs, rule=">= 0"),
-                    tension_only=m.get("tension_only", False),
-                )
-            )  # fmt: skip
-        else:
-            length = m.get("length", float(np.linalg.norm(positions[j] - positions[i])))
-            members.append(
-                Member(
-                    name, kind, i, j,
-                    length=_number(length, f"{where} length", inputs, rule="> 0"),
-                    compression_only=m.get("compression_only", False),
-                )
-            )  # fmt: skip
+        drawn = float(np.linalg.norm(positions[j] - positions[i]))
+        members.append(_member(m, name, kind, i, j, drawn, inputs))
     for k, v in inputs.items():
         if v <= 0 and any(k in (m.length, m.stiffness) for m in members):
             raise ValueError(f"inputs.{k}: a length or stiffness must be positive, got {v}")
@@ -247,8 +292,8 @@ def from_dict(d: dict) -> Structure:
         loads[node(n, f"loads.{n}")] = _vector(f, f"loads.{n}")
     gravity = _vector(d.get("gravity", [0.0, 0.0, -9.81]), "gravity")
     out = d.get("output", [])
-    if not isinstance(out, list) or not out:
-        raise ValueError("'output' must list at least one node (the effector point is their mean)")
+    if not isinstance(out, list):
+        raise ValueError("'output' must be a list of node names (the effector point is their mean)")
     output = tuple(node(n, "output") for n in out)
     return Structure(
         name=str(d.get("name", "structure")),
