@@ -10,6 +10,7 @@ import sys
 import traceback
 
 from .common import EXIT_INVALID, InvalidInput, Parser
+from .convert import add_convert
 from .design import add_design
 from .forces import add_forces
 from .modes import add_modes
@@ -32,6 +33,7 @@ COMMANDS = [
     add_selfstress,
     add_sweep,
     add_modes,
+    add_convert,
 ]
 
 

@@ -1,5 +1,6 @@
 """Structures as users describe them (``tensejax.structure``): the description format, its validation and the
-builder (:mod:`~tensejax.structures.description`), the shipped examples, and generators of the classic large
+builder (:mod:`~tensejax.structures.description`), the shipped examples, other tools' formats
+(:mod:`~tensejax.structures.formats`), and generators of the classic large
 structures (:mod:`~tensejax.structures.generators`).
 """
 
@@ -15,6 +16,7 @@ from .description import (
     from_dict,
     load,
 )
+from .formats import from_compas, from_matrices, to_compas, to_matrices
 from .generators import net, tower
 
 __all__ = [
@@ -26,8 +28,12 @@ __all__ = [
     "Structure",
     "example_path",
     "examples",
+    "from_compas",
     "from_dict",
+    "from_matrices",
     "load",
     "net",
+    "to_compas",
+    "to_matrices",
     "tower",
 ]

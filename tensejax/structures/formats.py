@@ -286,8 +286,8 @@ def from_compas(network) -> Structure:
 
 
 def to_compas(s: Structure) -> dict:
-    """The JSON object of ``s`` as a ``compas.datastructures.Graph`` (``Graph.from_json`` and JAX FDM's
-    ``FDNetwork.from_json`` read it; :func:`from_compas` reads it back unchanged): nodes 0 .. n-1 with ``name``,
+    """The JSON object of ``s`` as a JAX FDM ``FDNetwork``, a ``compas.datastructures.Graph`` (``Graph.from_json``
+    and ``FDNetwork.from_json`` read it; :func:`from_compas` reads it back unchanged): nodes 0 .. n-1 with ``name``,
     ``x, y, z``, ``is_support`` (fixed nodes) and loads ``px, py, pz``; one edge per member, ``q`` its stiffness
     where it is a spring of rest length 0 (the force density method's member); ValueError where two members
     join the same two nodes (a network holds one edge per pair)."""
@@ -316,7 +316,8 @@ def to_compas(s: Structure) -> dict:
     extra["supports"] = {n: v for n, v in d["supports"].items() if v != "fixed"}
     extra["order"] = [m.name for m in s.members]
     return {
-        "dtype": "compas.datastructures/Graph",
+        "dtype": "jax_fdm.datastructures/FDNetwork",
+        "inheritance": ["compas.datastructures/Graph"],  # what COMPAS reads where JAX FDM is not installed
         "data": {
             "attributes": {"name": s.name, "tensejax": extra},
             "default_node_attributes": {"x": 0.0, "y": 0.0, "z": 0.0, "is_support": False},
