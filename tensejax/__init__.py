@@ -35,6 +35,7 @@ PUBLIC_MODULES = {
     "comparison": "analyses.comparison",
     "feasible": "design.feasible",
     "front": "design.front",
+    "interactive": "views.interactive",
     "loads": "analyses.loads",
     "objectives": "design.objectives",
     "plot": "views.plot",

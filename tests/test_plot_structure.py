@@ -1,6 +1,7 @@
-"""plot.structure_3d: the drawing of a structure at an equilibrium (line widths, colours by force, slack
-members dashed, supports, equal axes). The prism is drawn at Kenner's geometry with its closed-form
-self-stress as the forces (a true equilibrium without loads), so no solver runs."""
+"""plot.structure_3d and interactive.structure_view: the drawings of a structure at an equilibrium (line
+widths, colours by force, slack members dashed, supports, loads and weights, equal axes). The prism is drawn
+at Kenner's geometry with its closed-form self-stress as the forces (a true equilibrium without loads), so no
+solver runs."""
 
 import math
 
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 from matplotlib.colors import to_rgba
 
-from tensejax import Equilibrium, Status, plot
+from tensejax import Equilibrium, Status, interactive, plot
 from tensejax.structure import Builder
 
 
@@ -86,3 +87,40 @@ def test_structure_3d_drawing_and_batch():
     plot.plt.close(fig)
     with pytest.raises(ValueError, match="one equilibrium"):
         plot.structure_3d(s, e._replace(nodes=np.stack([e.nodes, e.nodes])))
+
+
+def test_structure_3d_loads_and_weights():
+    """Loads and weights as arrows ending at their nodes, along the force, the longest 0.15 of the size."""
+    s, e = prism_equilibrium()
+    d = s.to_dict()
+    d.update(masses={"T1": 0.5}, gravity=[0.0, 0.0, -2.0])
+    from tensejax.structure import from_dict
+
+    s = from_dict(d)
+    fig = plot.structure_3d(s, e, loads={"T0": [0.0, 3.0, 0.0]})
+    lines = {ln.get_gid(): np.array(ln.get_data_3d()).T for ln in fig.axes[0].lines}
+    size = np.ptp(np.asarray(e.nodes), axis=0).max()
+    shaft = lines["load T0"]  # from the tail to the node
+    assert np.allclose(shaft[1], s.positions[3]) and np.allclose(shaft[1] - shaft[0], [0.0, 0.15 * size, 0.0])
+    shaft = lines["weight T1"]  # weight 0.5 * 2 = 1: a third of the load's length
+    assert np.allclose(shaft[1], s.positions[4]) and np.allclose(shaft[1] - shaft[0], [0.0, 0.0, -0.15 * size / 3])
+    assert not any(gid.startswith("load ") and gid != "load T0" for gid in lines)
+    plot.plt.close(fig)
+
+
+def test_structure_view_interactive():
+    """The plotly view: bars, strings and slack members in their traces (slack dashed), colours centred at 0 over
+    the largest |force|, supports by kind, one cone per load, names and forces on hover."""
+    s, e = prism_equilibrium()
+    fig = interactive.structure_view(s, e, loads={"T0": [0.0, 0.0, -1.0], "T2": [1.0, 0.0, 0.0]})
+    traces = {t.name: t for t in fig.data}
+    assert {"bars", "cables and springs", "slack", "fixed", "line", "plane", "nodes", "loads"} <= set(traces)
+    assert traces["slack"].line.dash == "dash" and traces["bars"].line.width > traces["cables and springs"].line.width
+    top = np.max(np.abs(e.member_force))
+    assert traces["bars"].line.cmin == pytest.approx(-top) and traces["bars"].line.cmax == pytest.approx(top)
+    assert all(v < 0 for v in traces["bars"].line.color if v is not None)  # compressed bars
+    assert any("bottom2" in t for t in traces["slack"].text if t)
+    assert len(traces["loads"].u) == 2 and "load on T0" in traces["loads"].text[0]
+    assert list(traces["fixed"].text) == ["B0 (fixed)"]
+    drawing = interactive.structure_view(s)  # the drawing: grey, no colour scale
+    assert all(t.line.color == "rgb(120,120,120)" for t in drawing.data if t.type == "scatter3d" and t.mode == "lines")

@@ -158,10 +158,7 @@ def node_loads(t: Tensegrity, loads) -> jax.Array:
     if loads is None:
         return t.loads
     if isinstance(loads, dict):
-        f = np.zeros_like(np.asarray(t.loads))
-        for name, v in loads.items():
-            f[t.structure.node(name)] = np.asarray(v, dtype=float)
-        return jnp.asarray(f)
+        return jnp.asarray(t.structure.load_array(loads))
     f = jnp.asarray(loads, dtype=float)
     if f.shape[-2:] != t.loads.shape:
         raise ValueError(f"loads must have shape (..., {t.loads.shape[0]}, 3), got {f.shape}")

@@ -95,6 +95,23 @@ class Structure:
         except ValueError:
             raise ValueError(f"unknown node {name!r} (nodes: {', '.join(self.node_names)})") from None
 
+    def load_array(self, loads=None) -> np.ndarray:
+        """Node loads (N, 3) from None (the described ones), a dict node name -> [fx, fy, fz] (the others zero) or
+        an array."""
+        if loads is None:
+            return np.asarray(self.loads, dtype=float)
+        if isinstance(loads, dict):
+            f = np.zeros_like(np.asarray(self.loads, dtype=float))
+            for name, v in loads.items():
+                f[self.node(name)] = np.asarray(v, dtype=float)
+            return f
+        return np.asarray(loads, dtype=float)
+
+    def weights(self) -> np.ndarray:
+        """The nodes' weights (N, 3): masses (input-driven ones at their described value) times gravity."""
+        mass = np.array([self.inputs[m] if isinstance(m, str) else m for m in self.masses], dtype=float)
+        return mass[:, None] * np.asarray(self.gravity, dtype=float)
+
     def member(self, name: str) -> int:
         names = [m.name for m in self.members]
         if name not in names:

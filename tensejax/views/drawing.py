@@ -89,15 +89,38 @@ def mechanism_3d(equilibrium, *, params, tripod: bool = True, ax=None, title: st
     return fig
 
 
-def structure_3d(structure, equilibrium=None, *, names: bool = False, ax=None, title: str | None = None):
+def slack_members(s, force) -> np.ndarray:
+    """Which members of ``s`` are slack under ``force`` (None: none): cables and tension-only springs with a
+    force <= 0."""
+    if force is None:
+        return np.zeros(len(s.members), dtype=bool)
+    return np.array([(m.type == "cable" or m.tension_only) and f <= 0 for m, f in zip(s.members, force, strict=True)])
+
+
+def node_forces(s, loads=None, params=None) -> tuple[np.ndarray, np.ndarray]:
+    """The node loads (N, 3) (``loads`` as :func:`tensejax.tensegrity.solve` takes them, one point; default the
+    described ones) and the nodes' weights (N, 3) (masses and gravity of ``params``, default the described
+    ones) that a drawing shows as arrows."""
+    f = s.load_array(loads)
+    if params is None:
+        return f, s.weights()
+    return f, np.asarray(params.mass, dtype=float)[:, None] * np.asarray(params.gravity, dtype=float)
+
+
+def structure_3d(
+    structure, equilibrium=None, *, names: bool = False, loads=None, params=None, ax=None, title: str | None = None
+):
     """A structure (a :class:`tensejax.structure.Structure` or a :class:`tensejax.tensegrity.Tensegrity`)
     at one equilibrium (a single point of a :class:`tensejax.tensegrity.StructureEquilibrium`; default
     the drawing, without forces), with equal axis scaling: bars thick, cables and springs thin, every
     member coloured by its force (diverging colour map centred at 0, tension positive, with a colour bar),
     slack members dashed grey (a cable or tension-only spring with force <= 0), supports drawn (fixed: a
     filled triangle; line: a short black segment along its direction; plane: a small grey square in the
-    plane), node names with ``names``. ``ax``: a 3D axes to draw into. Every artist carries a ``gid``: the
-    member's name, ``"fixed NODE"``, ``"line NODE"``, ``"plane NODE"``, ``"nodes"``."""
+    plane), the node loads (green) and weights (brown) as arrows, the longest 0.15 times the structure's size
+    (``loads`` and ``params`` as :func:`node_forces` takes them), node names with ``names``. ``ax``: a 3D axes to
+    draw into. Every artist carries a ``gid``: the member's name, ``"fixed NODE"``, ``"line NODE"``,
+    ``"plane NODE"``, ``"nodes"``, ``"load NODE"``, ``"weight NODE"`` (an arrow's shaft), ``"loads"``, ``"weights"``
+    (their heads)."""
 
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
@@ -119,14 +142,14 @@ def structure_3d(structure, equilibrium=None, *, names: bool = False, ax=None, t
     cmap = plt.cm.coolwarm
     top = 1.0 if force is None or not np.any(np.isfinite(force)) else max(float(np.nanmax(np.abs(force))), 1e-12)
     norm = Normalize(-top, top)
+    slack = slack_members(s, force)
     for k, m in enumerate(s.members):
         f = None if force is None else force[k]
-        slack = f is not None and (m.type == "cable" or (m.type == "spring" and m.tension_only)) and f <= 0
         ax.plot(
             *x[[m.i, m.j]].T,
-            color="0.4" if f is None else "0.3" if slack else cmap(norm(f)),
+            color="0.4" if f is None else "0.3" if slack[k] else cmap(norm(f)),
             lw=5.0 if m.type == "bar" else 1.6,
-            ls="--" if slack else "-",
+            ls="--" if slack[k] else "-",
             solid_capstyle="round",
             gid=m.name,
         )
@@ -144,6 +167,14 @@ def structure_3d(structure, equilibrium=None, *, names: bool = False, ax=None, t
             square.set_gid(f"plane {name}")
             ax.add_collection3d(square)
     ax.plot(*x.T, "o", color="k", ms=3, gid="nodes")
+    f, weight = node_forces(s, loads, params)
+    biggest = max(float(np.max(np.linalg.norm(np.concatenate([f, weight]), axis=1), initial=0.0)), 1e-300)
+    for label, vectors, colour in (("loads", f, "tab:green"), ("weights", weight, "tab:brown")):
+        idx = np.flatnonzero(np.linalg.norm(vectors, axis=1) > 0)
+        for k in idx:  # a shaft ending at the node (gid "load NODE", "weight NODE"), its head a cone of lines
+            v = vectors[k] * (0.15 * size / biggest)
+            ax.plot(*np.stack([x[k] - v, x[k]]).T, color=colour, lw=2, gid=f"{label[:-1]} {s.node_names[k]}")
+            ax.quiver(*(x[k] - 0.3 * v), *(0.3 * v), color=colour, lw=2, arrow_length_ratio=1.0, gid=label)
     if names:
         for name, p in zip(s.node_names, x, strict=True):
             ax.text(*p, f"  {name}", fontsize=9)
@@ -157,6 +188,8 @@ def structure_3d(structure, equilibrium=None, *, names: bool = False, ax=None, t
         Line2D([], [], color="0.4", lw=1.6, label="cable, spring"),
         Line2D([], [], color="0.4", lw=1.6, ls="--", label="slack"),
         Line2D([], [], color="k", marker="^", ls="none", label="fixed"),
+        Line2D([], [], color="tab:green", lw=2, label="loads"),
+        Line2D([], [], color="tab:brown", lw=2, label="weights"),
     ]
     ax.legend(handles=handles, loc="upper left", fontsize=7)
     if force is not None:
