@@ -215,3 +215,32 @@ def test_ea_members_equal_springs_and_prestress_holds_at_the_drawing():
     assert int(c.status) == Status.CONVERGED
     np.testing.assert_allclose(np.asarray(c.nodes), np.asarray(ref.nodes), atol=1e-9)
     np.testing.assert_allclose(np.asarray(c.member_force), forces, atol=1e-9)
+
+
+def test_a_loose_assembly_is_not_stable():
+    """Bars too short for the cables' rest lengths: relaxation stops where every cable reaches its rest length
+    (zero force, no stiffness against shortening): not a stable equilibrium, so prepare reports it and solve
+    refuses; with longer bars the same cables are prestressed and the prism stable."""
+
+    def prism(bar):
+        b = Builder("loose" if bar < 2.2 else "taut")
+        for i in range(3):
+            a = 2 * math.pi * i / 3
+            b.node(f"B{i}", [math.cos(a), math.sin(a), 0.0])
+            b.node(f"T{i}", [math.cos(a + 2 * math.pi / 3), math.sin(a + 2 * math.pi / 3), 1.3])
+        for i in range(3):
+            j = (i + 1) % 3
+            b.bar(f"B{i}", f"T{i}", length=bar, name=f"bar{i}")
+            for ring in "BT":
+                b.cable(f"{ring}{i}", f"{ring}{j}", EA=20.0, prestress=0.5, name=f"{ring.lower()}ring{i}")
+            b.cable(f"B{j}", f"T{i}", EA=20.0, prestress=0.5, name=f"vertical{i}")
+        return b.gravity([0, 0, 0]).build()
+
+    loose = tensegrity.prepare(prism(2.1753))
+    assert loose.status != Status.CONVERGED
+    with pytest.raises(ValueError, match="no stable equilibrium found from the drawing"):
+        tensegrity.solve(loose)
+    taut = tensegrity.solve(tensegrity.prepare(prism(2.6)))
+    assert int(taut.status) == Status.CONVERGED
+    cables = np.array([m.type == "cable" for m in prism(2.6).members])
+    assert np.all(np.asarray(taut.member_force)[cables] > 1e-3)

@@ -440,15 +440,15 @@ def test_cli_modes_of_a_massless_structure_exits_2(tmp_path, capsys):
 
 
 def test_no_equilibrium_near_gives_a_status(tmp_path, capsys):
-    """Two nodes on parallel lines joined by a bar, one loaded along its line: nothing resists the
-    translation, the energy has no minimum, and the relaxation reports a status instead of a point;
-    every analysis then refuses, and the command line exits 2 with one line."""
+    """A node on a line held by a bar perpendicular to it, loaded along the line: the bar resists only at second
+    order, no multiplier balances the load, and the relaxation reports a status instead of a point; every
+    analysis then refuses, and the command line exits 2 with one line."""
     s = (
         Builder("runaway")
-        .node("F", [0, 0, 0], support={"line": [1, 0, 0]}, load=[1.0, 0, 0])
-        .node("G", [0, 1, 0], support={"line": [1, 0, 0]})
+        .node("F", [0, 1, 0], support="fixed")
+        .node("G", [0, 0, 0], support={"line": [1, 0, 0]}, load=[1.0, 0, 0])
         .bar("F", "G")
-        .output("F")
+        .output("G")
         .build()
     )
     t = tensegrity.prepare(s)
@@ -460,6 +460,20 @@ def test_no_equilibrium_near_gives_a_status(tmp_path, capsys):
     assert run(["solve", "--structure", str(path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no stable equilibrium" in err[0]
+
+
+def test_a_load_along_a_free_translation_is_refused():
+    """Two nodes on parallel lines joined by a bar may translate along the lines: a load along them is refused
+    before any solve, naming its resultant (nothing could hold it)."""
+    s = (
+        Builder("runaway")
+        .node("F", [0, 0, 0], support={"line": [1, 0, 0]}, load=[1.0, 0, 0])
+        .node("G", [0, 1, 0], support={"line": [1, 0, 0]})
+        .bar("F", "G")
+        .build()
+    )
+    with pytest.raises(ValueError, match=r"not self-balanced: their resultant \[1\.0, 0\.0, 0\.0\]"):
+        tensegrity.prepare(s)
 
 
 @pytest.mark.parametrize("name", ["kenner3", "snelson_x", "pups3_reinforced"])

@@ -11,7 +11,9 @@ the ``q_k``. With member vector ``d = x_j - x_i`` and length ``l = |d|``:
 A bar or cable's force (tension positive) is ``2 lambda ell``; a spring's ``k s``. A tension-only spring's
 energy is C1 at ``l = l0`` and its Hessian jumps there: Newton uses the one-sided Hessian of the side the
 iterate is on (no smoothing), which converges once the iterates stay on one side, as they do unless the
-equilibrium sits exactly at the kink.
+equilibrium sits exactly at the kink. A spring within rounding of its kink (``s <= KINK l``) counts as slack,
+its side with no stiffness: a structure whose tension-only members all rest exactly at their rest lengths
+(a loose assembly that relaxation reached from the taut side) is then not mistaken for a stable, stiff one.
 
 **A structure is data.** Everything above enters the model's functions as arrays (:class:`Data`): drawn
 positions, support bases, member ends, kinds and flags, every number, and the reference problem. Their
@@ -459,9 +461,14 @@ def _norm(v):
     return jnp.where(sq > 0, jnp.sqrt(jnp.where(sq > 0, sq, 1.0)), 0.0)
 
 
+#: a tension-only spring stretched by at most this fraction of its length counts as slack (module docstring)
+KINK = 1e-12
+
+
 def spring_stretch(d: Data, x, p: StructureParams):
-    s = _norm(d.springs @ x) - p.rest_length
-    return jnp.where(d.tension_only, jnp.maximum(s, 0.0), s)
+    length = _norm(d.springs @ x)
+    s = length - p.rest_length
+    return jnp.where(d.tension_only & (s <= KINK * length), 0.0, s)
 
 
 def energy(d: Data, q, u, params: StructureParams, loads) -> jax.Array:

@@ -387,16 +387,23 @@ class Builder:
         self.d["members"].append(m)
         return self
 
-    def bar(self, a: str, b: str, *, length=None, name=None, compression_only: bool = False) -> Builder:
-        return self._member("bar", a, b, name, length=length, compression_only=compression_only or None)
+    def bar(self, a: str, b: str, *, length=None, name=None, compression_only: bool = False, EA=None,
+            rest_length=None, prestress=None) -> Builder:  # fmt: skip
+        """A rigid bar of ``length`` (default drawn), or an elastic one with ``EA`` (and ``rest_length`` or
+        ``prestress``)."""
+        return self._member("bar", a, b, name, length=length, compression_only=compression_only or None, EA=EA,
+                            rest_length=rest_length, prestress=prestress)  # fmt: skip
 
-    def cable(self, a: str, b: str, *, length=None, name=None) -> Builder:
-        return self._member("cable", a, b, name, length=length)
+    def cable(self, a: str, b: str, *, length=None, name=None, EA=None, rest_length=None, prestress=None) -> Builder:
+        """A rigid cable of ``length`` (default drawn), or an elastic one with ``EA`` (and ``rest_length`` or
+        ``prestress``)."""
+        return self._member("cable", a, b, name, length=length, EA=EA, rest_length=rest_length, prestress=prestress)
 
-    def spring(self, a: str, b: str, *, stiffness, rest_length=0.0, tension_only=False, name=None) -> Builder:
-        return self._member(
-            "spring", a, b, name, stiffness=stiffness, rest_length=rest_length, tension_only=tension_only
-        )
+    def spring(self, a: str, b: str, *, stiffness, rest_length=None, tension_only=False, name=None,
+               prestress=None) -> Builder:  # fmt: skip
+        """A spring of ``stiffness`` and ``rest_length`` (default 0) or ``prestress``."""
+        return self._member("spring", a, b, name, stiffness=stiffness, rest_length=rest_length,
+                            tension_only=tension_only, prestress=prestress)  # fmt: skip
 
     def input(self, name: str, value: float) -> Builder:
         self.d["inputs"][name] = value
