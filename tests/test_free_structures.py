@@ -157,6 +157,8 @@ def test_free_structure_unbalanced_loads_refused_and_moments_flagged(tmp_path, c
     assert int(pair.status) == Status.CONVERGED
     np.testing.assert_allclose(np.asarray(tensegrity.reactions(t, pair, loads={"B0": -along, "T0": along})), 0.0,
                                atol=1e-9)  # fmt: skip
+    with pytest.raises(ValueError, match="may translate rigidly .* no allowable set of forces"):
+        analyses.allowable_forces(t, "T0")
     couple = np.array([0.0, 0.0, 0.05])
     twisted = tensegrity.solve(t, loads={"B0": couple, "B1": -couple})
     assert int(twisted.status) == Status.UNBALANCED
@@ -244,3 +246,45 @@ def test_a_loose_assembly_is_not_stable():
     assert int(taut.status) == Status.CONVERGED
     cables = np.array([m.type == "cable" for m in prism(2.6).members])
     assert np.all(np.asarray(taut.member_force)[cables] > 1e-3)
+
+
+def test_free_prism_gradients_and_compliance():
+    """jax.grad of a free structure's member forces w.r.t. its rest lengths and stiffnesses equals central
+    differences of fresh solves; its compliance (the gauge taking the resultant) gives the relative displacement of
+    two nodes under a balanced pair of forces on them as fresh solves under that pair do."""
+    import jax
+    import jax.numpy as jnp
+
+    import helpers
+
+    t = tensegrity.prepare(free_prism())
+    p0 = t.params
+    weights = jnp.arange(1.0, 13.0)
+
+    def objective(p):
+        e = tensegrity.solve(t, params=p)
+        return jnp.sum(weights * e.member_force)
+
+    g = jax.grad(objective)(p0)
+
+    def values(batch, field):
+        params = p0._replace(**{field: jnp.asarray(batch)})
+        e = tensegrity.solve(t, np.zeros((len(batch), 0)), params=params)
+        assert np.all(np.asarray(e.status) == Status.CONVERGED)
+        return np.asarray(e.member_force) @ np.asarray(weights)
+
+    for field in ("rest_length", "stiffness"):
+        fd = helpers.central_differences(lambda b, f=field: values(b, f), np.asarray(getattr(p0, field)), 1e-5)
+        np.testing.assert_allclose(np.asarray(getattr(g, field)), fd, rtol=1e-6, atol=1e-8)
+
+    e = tensegrity.solve(t)
+    x = np.asarray(e.nodes)
+    d = (x[3] - x[1]) / np.linalg.norm(x[3] - x[1])  # along the spring top0, T0 -> T1
+    C = np.asarray(tensegrity.compliance(t, ["T0", "T1"]).full)
+    pair = np.concatenate([-d, d])  # pulling T0 and T1 apart
+    predicted = (C @ pair)[3:] - (C @ pair)[:3]
+    h = 1e-5
+    moved = [np.asarray(tensegrity.solve(t, loads={"T0": -s * h * d, "T1": s * h * d}).nodes) for s in (1, -1)]
+    fd = ((moved[0][3] - moved[0][1]) - (moved[1][3] - moved[1][1])) / (2 * h)
+    np.testing.assert_allclose(predicted, fd, atol=1e-7)
+    assert predicted @ d > 1e-3  # the spring's ends move apart

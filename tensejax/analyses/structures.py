@@ -41,6 +41,12 @@ def allowable_forces(
     tensegrity.require_reference(t)
     loads.validate_search(criterion, f_max, resolution)
     k = t.structure.node(node)
+    if nodal.unbalanced(t.layout, np.eye(3)[:, None, :] * (np.arange(len(t.structure.node_names)) == k)[:, None], 0.0,
+                        np.zeros(3)):  # fmt: skip
+        raise ValueError(
+            f"structure {t.structure.name!r} may translate rigidly (its supports allow it): a force at one node is "
+            "not self-balanced, so it has no allowable set of forces; support it"
+        )
     v1, v2, d = loads.direction_grid(v1, v2, n_v1, n_v2)
     u = np.broadcast_to(np.asarray(tensegrity.inputs_of(t, inputs)), (len(d), len(t.inputs)))
     f = np.broadcast_to(np.asarray(t.loads), (len(d),) + t.loads.shape).copy()
