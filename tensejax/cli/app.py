@@ -12,6 +12,7 @@ import traceback
 from .common import EXIT_INVALID, InvalidInput, Parser
 from .convert import add_convert
 from .design import add_design
+from .example import add_example
 from .forces import add_forces
 from .modes import add_modes
 from .selfstress import add_selfstress
@@ -34,6 +35,7 @@ COMMANDS = [
     add_sweep,
     add_modes,
     add_convert,
+    add_example,
 ]
 
 

@@ -17,7 +17,7 @@ from .description import (
     load,
 )
 from .formats import from_compas, from_matrices, to_compas, to_matrices
-from .generators import net, tower
+from .generators import dome, net, tower
 
 __all__ = [
     "EXAMPLES",
@@ -27,6 +27,7 @@ __all__ = [
     "Member",
     "Structure",
     "example_path",
+    "dome",
     "examples",
     "from_compas",
     "from_dict",

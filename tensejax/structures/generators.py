@@ -7,6 +7,11 @@
 - :func:`tower`: a tower of ``stages`` stacked prisms of ``bars`` struts each (Kenner-type stages, Snelson's
   and Fuller's towers: Motro, *Tensegrity*, 2003, ch. 3), every ring shared by the stages below and above it,
   the bottom ring fixed.
+- :func:`dome`: a Geiger cable dome (D. H. Geiger, US patent 4,736,553, 1988; S. Pellegrino, "A class of
+  tensegrity domes", Int. J. Space Structures 7(2), 1992): a fixed outer compression ring, concentric rings
+  of vertical struts, each strut's top held by a ridge cable and its bottom by a diagonal cable from the ring
+  outside it, hoop cables around the struts' bottoms, and a central hub held by the innermost ridges; the
+  cables elastic (E·A and a prestress at the drawing).
 """
 
 from __future__ import annotations
@@ -43,6 +48,41 @@ def net(m: int = 6, n: int = 6, *, spacing: float = 1.0, stiffness: float = 1.0,
             if j + 1 < n and i not in (0, m - 1):
                 b.spring(name(i, j), name(i, j + 1), stiffness=stiffness, name=f"s{i}_{j}y")
     return b.gravity([0.0, 0.0, 0.0]).output(name(m // 2, n // 2)).build()
+
+
+def dome(sectors: int = 6, rings: int = 2, *, radius: float = 1.0, rise: float = 0.25, strut: float = 0.15,
+         EA: float = 100.0, prestress: float = 0.1) -> Structure:  # fmt: skip
+    """A Geiger cable dome of ``sectors`` radial sectors and ``rings`` rings of struts: the outer ring ``O{s}`` fixed
+    on a circle of ``radius`` at z = 0; ring k (1 = outermost) on the circle of radius radius (rings + 1 - k) /
+    (rings + 1), its struts ``strut{k}_{s}`` (bars, vertical, of length ``strut``) from ``T{k}_{s}`` on the
+    spherical cap of ``rise`` through the rim down to ``B{k}_{s}``; in each sector the ridge cable from the node
+    outside (the outer ring, or the top of ring k - 1) to ``T{k}_{s}``, the diagonal cable from the same node to
+    ``B{k}_{s}``, the hoop cable ``B{k}_{s}``-``B{k}_{s+1}``; the hub ``C`` at the top, held by the ridges from the
+    innermost ring. Cables elastic, of ``EA`` and ``prestress`` (their force at the drawing); no gravity. The
+    output is the hub."""
+    sectors, rings = _check("sectors", sectors, 3), _check("rings", rings, 1)
+    b = Builder(f"Geiger dome {rings} x {sectors}")
+    cap = lambda r: rise * (1.0 - (r / radius) ** 2)  # noqa: E731
+    angle = lambda s: 2 * math.pi * s / sectors  # noqa: E731
+    for s in range(sectors):
+        b.node(f"O{s}", [radius * math.cos(angle(s)), radius * math.sin(angle(s)), 0.0], support="fixed")
+    for k in range(1, rings + 1):
+        r = radius * (rings + 1 - k) / (rings + 1)
+        for s in range(sectors):
+            b.node(f"T{k}_{s}", [r * math.cos(angle(s)), r * math.sin(angle(s)), cap(r)])
+            b.node(f"B{k}_{s}", [r * math.cos(angle(s)), r * math.sin(angle(s)), cap(r) - strut])
+    b.node("C", [0.0, 0.0, rise])
+    cable = {"EA": EA, "prestress": prestress}
+    for k in range(1, rings + 1):
+        for s in range(sectors):
+            outside = f"O{s}" if k == 1 else f"T{k - 1}_{s}"
+            b.bar(f"T{k}_{s}", f"B{k}_{s}", name=f"strut{k}_{s}")
+            b.cable(outside, f"T{k}_{s}", name=f"ridge{k}_{s}", **cable)
+            b.cable(outside, f"B{k}_{s}", name=f"diagonal{k}_{s}", **cable)
+            b.cable(f"B{k}_{s}", f"B{k}_{(s + 1) % sectors}", name=f"hoop{k}_{s}", **cable)
+    for s in range(sectors):
+        b.cable(f"T{rings}_{s}", "C", name=f"ridge{rings + 1}_{s}", **cable)
+    return b.gravity([0.0, 0.0, 0.0]).output("C").build()
 
 
 def tower(stages: int = 3, bars: int = 3, *, radius: float = 1.0, height: float = 1.0, stiffness: float = 1.0,
