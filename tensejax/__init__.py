@@ -22,7 +22,7 @@ jax.config.update("jax_enable_x64", True)
 # (block_until_ready waits forever at 0 % CPU, seen here with jax 0.10 on 2 cores; jax issue 25861).
 jax.config.update("jax_cpu_enable_async_dispatch", False)
 
-from .analyses.statics import inverse, solve  # noqa: E402
+from .analyses.statics import inverse, solve, track  # noqa: E402
 from .engine.batch import jit  # noqa: E402
 from .engine.cache import enable_persistent_cache  # noqa: E402
 from .engine.continuation import Options  # noqa: E402
@@ -79,4 +79,4 @@ def __getattr__(name):
 if jax.config.jax_compilation_cache_dir is None:
     enable_persistent_cache()  # compiled programs and traced solvers kept between processes
 
-__all__ = ["Equilibrium", "Loads", "Options", "Params", "Status", "closed", "inverse", "jit", "solve"]
+__all__ = ["Equilibrium", "Loads", "Options", "Params", "Status", "closed", "inverse", "jit", "solve", "track"]

@@ -6,12 +6,14 @@ tracing, and return an :class:`~tensejax.engine.solution.Equilibrium` with a sta
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..engine.batch import DEFAULT_CHUNK, Point, broadcast_leaves, broadcast_to, map_points
-from ..engine.continuation import Options, from_values, map_solves
+from ..engine.batch import DEFAULT_CHUNK, SMALL_CHUNKS, Point, broadcast_leaves, broadcast_to, map_points
+from ..engine.continuation import Options, from_values, map_solves, option_values
 from ..engine.equilibrium import detached_unless, implicit, solve_direct, solve_inverse
 from ..engine.kkt import kkt_matrix, reduced_hessian_min_eig
 from ..engine.solution import Equilibrium, Status
@@ -104,6 +106,12 @@ def direct_point(rho, params, loads, start, values):
     return solve_direct(MODEL, rho, params, loads, from_values(values), start)
 
 
+def direct_from(rho, params, loads, u0, q0, lam0, values):
+    """One point from a given equilibrium (q0, lam0) at inputs u0 under the same params and loads (:func:`solve`
+    with ``start=`` an :class:`Equilibrium`)."""
+    return solve_direct(MODEL, rho, params, loads, from_values(values), u0, q0, lam0)
+
+
 def _inverse(x, params, loads, values):
     return solve_inverse(MODEL, x, params, loads, from_values(values))
 
@@ -132,14 +140,113 @@ def solve(
     (Sec. 3.3); gravity from ``params.m`` and ``params.g``. Warm start: the closed form of Sec. 4.1,
     or with ``start`` (3,) the paper's actuator-path continuation from that configuration. Loads are
     then ramped by adaptive continuation; ``criterion`` ("exact" or "paper") decides whether loss of
-    stability stops it. Differentiable (forward and reverse) in rho, every Params leaf and the loads.
+    stability stops it. ``start`` may also be an :class:`Equilibrium` reached under the same params and
+    loads (a previous solve, one point or one per point): each point then follows the actuators from it, the
+    loads staying on (tracking; :func:`track` follows a whole path in one program). Differentiable (forward
+    and reverse) in rho, every Params leaf and the loads.
     """
     _refuse_traced_throw(throw, rho, params, forces, tripod, start)  # before tracing the solver
     rho, params, loads, shape = broadcast_points(rho, "rho", params, forces, tripod)
     opts = solver_options(options, criterion=criterion, tol=tol)
+    if isinstance(start, Equilibrium):
+        u0, q0, lam0 = (
+            broadcast_to(jnp.asarray(a, dtype=float), shape + a.shape[-1:]) for a in equilibrium_start(start)
+        )
+        args = (rho, params, loads, u0, q0, lam0)
+        return finish(map_solves(Point(direct_from), args, shape, chunk, opts, status_of), throw)
     start = broadcast_to(jnp.asarray(rho if start is None else start, dtype=float), rho.shape)
     result = map_solves(Point(direct_point), (rho, params, loads, start), shape, chunk, opts, status_of)
     return finish(result, throw)
+
+
+def equilibrium_start(e: Equilibrium, ok: bool = False):
+    """(inputs, q, lambda) of a start given as an :class:`Equilibrium`; ValueError where a point of it did not
+    converge (nothing to follow from it), unless ``ok`` (a failed start then gives failed points)."""
+    status = e.status
+    if not ok and _concrete(status) and not np.all(np.asarray(status) == Status.CONVERGED):
+        bad = int(np.asarray(status).reshape(-1)[np.flatnonzero(np.asarray(status).reshape(-1) != Status.CONVERGED)[0]])
+        raise ValueError(f"start must be a converged equilibrium; a point of it is {Status(bad).name.lower()}")
+    return e.rho, e.q, e.lam
+
+
+def track_point(path, params, loads, u0, q0, lam0, values):
+    """Equilibria along one path (T, 3) of actuator lengths, each from the last, the first from the equilibrium
+    (q0, lam0) at u0 (:func:`track_path`)."""
+    return track_path(MODEL, path, params, loads, u0, q0, lam0, values)
+
+
+def track_path(model, path, params, loads, u0, q0, lam0, values):
+    """Equilibria along one path (T, n_inputs) of ``model``'s inputs, each by :func:`solve_direct` from the last
+    (the loads staying on), the first from the equilibrium (q0, lam0) at u0 under the same params and loads. From
+    the first point whose status is not CONVERGED on, every later point keeps that point's result and status with
+    load factor 0: the path is not followed past a fold, a slack cable or a loss of stability."""
+    opts = from_values(values)
+
+    def step(carry, u):
+        u_prev, q_prev, lam_prev, last, failed = carry
+        e = solve_direct(model, u, params, loads, opts, u_prev, q_prev, lam_prev)
+        e = jax.tree.map(lambda new, old: jnp.where(failed, old, new), e, last)
+        e = e._replace(load_factor=jnp.where(failed, 0.0, e.load_factor))
+        return (e.rho, e.q, e.lam, e, failed | (e.status != Status.CONVERGED)), e
+
+    blank = jax.eval_shape(lambda: solve_direct(model, path[0], params, loads, opts, u0, q0, lam0))
+    init = (u0, q0, lam0, jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), blank), jnp.asarray(False))
+    return jax.lax.scan(step, init, path)[1]
+
+
+def followed(first: Equilibrium, rest: Equilibrium) -> Equilibrium:
+    """A path's first point (...) and the points tracked from it (..., T - 1) as one result (..., T): where the
+    first failed, every later point is marked as :func:`track_path` marks the points after a failure."""
+    bad = first.status != Status.CONVERGED
+
+    def join(a, b):
+        b = jnp.where(bad.reshape(bad.shape + (1,) * (b.ndim - bad.ndim)), jnp.expand_dims(a, bad.ndim), b)
+        return jnp.concatenate([jnp.expand_dims(a, bad.ndim), b], axis=bad.ndim)
+
+    out = jax.tree.map(join, first, rest)
+    lf = out.load_factor
+    return out._replace(load_factor=jnp.where(bad[..., None] & (jnp.arange(lf.shape[-1]) > 0), 0.0, lf))
+
+
+def track(
+    path,
+    params: Params = Params(),
+    *,
+    forces=None,
+    tripod=None,
+    start: Equilibrium | None = None,
+    criterion: str | None = None,
+    tol: float | None = None,
+    options: Options | None = None,
+) -> Equilibrium:
+    """Equilibria along a path of actuator lengths ``path`` (..., T, 3), step by step: each point by continuation
+    from the last (the loads staying on; one Newton solve where the step is small), the first by :func:`solve`
+    (from the closed form, Sec. 4.1) or from ``start`` (an :class:`Equilibrium` under the same params and loads).
+    One compiled program follows the whole path (a scan; leading axes: several paths in one batch). Where a point
+    fails (a fold, a slack cable, a loss of stability), it keeps its status and the equilibrium where continuation
+    stopped, and every later point of its path that status with ``load_factor`` 0: the path is not followed past
+    it. The same equilibria as separate solves along a path on one branch; differentiable like :func:`solve`."""
+    path = jnp.asarray(path, dtype=float)
+    if path.ndim < 2 or path.shape[-1] != 3 or path.shape[-2] == 0:
+        raise ValueError(f"path must have shape (..., T, 3) with T >= 1, got {path.shape}")
+    _, params, loads, shape = broadcast_points(path[..., 0, :], "path", params, forces, tripod)
+    opts = solver_options(options, criterion=criterion, tol=tol)
+    path = broadcast_to(path, shape + path.shape[-2:])
+    first = None
+    if start is None:
+        first = solve(path[..., 0, :], params, forces=forces, tripod=tripod, options=opts)
+        start, path = first, path[..., 1:, :]
+    u0, q0, lam0 = (
+        broadcast_to(jnp.asarray(a, dtype=float), shape + a.shape[-1:])
+        for a in equilibrium_start(start, ok=first is not None)
+    )
+    if not path.shape[-2]:  # a path of one point: the solve
+        return jax.tree.map(lambda a: jnp.expand_dims(a, len(shape)), first)
+    # a path is a whole scan: one lane for one path (a chunk of copies would repeat it)
+    chunk = 1 if math.prod(shape) == 1 else SMALL_CHUNKS[0]
+    args = (path, params, loads, u0, q0, lam0, option_values(opts, shape))
+    rest = map_points(Point(track_point), args, shape, chunk)
+    return finish(rest if first is None else followed(first, rest), False)
 
 
 def inverse(

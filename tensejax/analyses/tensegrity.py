@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import math
 
 import jax
 import jax.numpy as jnp
@@ -39,7 +40,7 @@ from ..engine.solution import Equilibrium, Status
 from ..models import nodal
 from ..models.nodal import StructureParams
 from ..structures import description
-from .statics import finish, solver_options
+from .statics import equilibrium_start, finish, followed, solver_options, track_path
 from .stiffness import Compliance, node_response
 
 
@@ -232,6 +233,25 @@ def _point(inverse, model, target, p, f, u0, q0, values):
     return solve_direct(model, target, p, f, opts, u_start=u0, q_start=q0)
 
 
+def _point_from(model, target, p, f, u0, q0, lam0, values):
+    """One point from a given equilibrium (q0, lam0) at inputs u0 under the same params and loads (padded)."""
+    return solve_direct(model, target, p, f, from_values(values), u0, q0, lam0)
+
+
+def _track_point(model, path, p, f, u0, q0, lam0, values):
+    return track_path(model, path, p, f, u0, q0, lam0, values)
+
+
+def _given_start(t: Tensegrity, start: Equilibrium, shape, ok: bool = False):
+    """(u0, q0, lam0), padded and broadcast to ``shape``, of a start given as an equilibrium of ``t``
+    (:func:`~tensejax.analyses.statics.equilibrium_start`: a failed one refused unless ``ok``)."""
+    u0, q0, lam0 = equilibrium_start(start, ok)
+    lay = t.layout
+    return (broadcast_to(jnp.asarray(u0, dtype=float), shape + (len(t.inputs),)),
+            broadcast_to(lay.pad_q(q0), shape + (lay.bucket.coordinates,)),
+            broadcast_to(lay.pad_lam(lam0), shape + (lay.bucket.constraints,)))  # fmt: skip
+
+
 def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, start=None):
     """The structure's solves at ``target`` (inputs, or outputs with ``inverse``) under the user's params and
     node loads, in the model's padded form (:func:`_result` reads them)."""
@@ -339,18 +359,61 @@ def solve(
     chunk: int = DEFAULT_CHUNK,
     throw: bool = False,
     anchor_spacing: float | None = ANCHOR_SPACING,
+    start: Equilibrium | None = None,
 ) -> StructureEquilibrium:
     """The equilibria of structure ``t`` at ``inputs`` (..., n_inputs) or a dict name -> value(s),
     under ``params`` (a :class:`StructureParams`, default the described ones) and node ``loads``
     (..., N, 3) or a dict node -> force (default the described ones). Any leading batch shape;
     a status per point. Each point's continuation starts from the anchor of its inputs
-    (:func:`starts`, ``anchor_spacing``). Differentiable (forward and reverse) in inputs, every params
-    leaf and loads."""
+    (:func:`starts`, ``anchor_spacing``), or, with ``start`` (an :class:`Equilibrium` of a previous solve under the
+    same params and loads), from it along the inputs alone (tracking). Differentiable (forward and reverse) in
+    inputs, every params leaf and loads."""
     require_reference(t)
-    u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
+    u, params, loads, shape = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
     opts = solver_options(options, criterion=criterion, tol=tol)
+    if isinstance(start, Equilibrium):
+        args = (u, t.layout.pad_params(params), t.layout.pad_loads(loads), *_given_start(t, start, shape))
+        e = map_solves(Point(_point_from), args, shape, chunk_of(t, chunk), opts, lambda e: e.status, shared=(t.model,))
+        return finish(_result(t, e), throw)
     e = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk, anchor_spacing))
     return finish(_result(t, e), throw)
+
+
+def track(
+    t: Tensegrity,
+    path,
+    *,
+    params: StructureParams | None = None,
+    loads=None,
+    start: Equilibrium | None = None,
+    criterion: str | None = None,
+    tol: float | None = None,
+    options: Options | None = None,
+) -> Equilibrium:
+    """Equilibria of structure ``t`` along a path of inputs ``path`` (..., T, n_inputs), or a dict name -> values
+    (..., T), step by step as :func:`tensejax.track`: each point from the last, the first by :func:`solve` or from
+    ``start`` (an equilibrium under the same params and loads); the path is not followed past a point that fails.
+    One compiled program for the whole path; differentiable like :func:`solve`."""
+    require_reference(t)
+    u = inputs_of(t, path)
+    if u.ndim < 2 or u.shape[-2] == 0:
+        raise ValueError(f"path must have shape (..., T, {len(t.inputs)}) with T >= 1, got {u.shape}")
+    u, params, loads, shape = broadcast(t, u, params, node_loads(t, loads))
+    opts = solver_options(options, criterion=criterion, tol=tol)
+    base = shape[:-1]  # the paths' batch shape (the last axis of ``shape`` is the path's)
+    along = (slice(None),) * len(base) + (0,)  # params and loads are one per path
+    p, f = jax.tree.map(lambda a: a[along], params), loads[along]
+    first = None
+    if start is None:
+        first = solve(t, u[..., 0, :], params=p, loads=f, options=opts)
+        start, u = first, u[..., 1:, :]
+        if not u.shape[-2]:
+            return jax.tree.map(lambda a: jnp.expand_dims(a, len(base)), first)
+    u0, q0, lam0 = _given_start(t, start, base, ok=first is not None)
+    args = (u, t.layout.pad_params(p), t.layout.pad_loads(f), u0, q0, lam0, option_values(opts, base))
+    chunk = 1 if math.prod(base) == 1 else SMALL_CHUNKS[0]
+    rest = _result(t, map_points(Point(_track_point), args, base, chunk, shared=(t.model,)))
+    return finish(rest if first is None else followed(first, rest), False)
 
 
 def inverse(

@@ -123,6 +123,8 @@ def _chunked(fn, flat, n: int, chunk: int):
     """``fn`` over the n leading points of ``flat``, in equal chunks of at most ``chunk`` points
     (``jax.lax.map``). The points are padded to a whole number of chunks rather than leaving a
     remainder, which ``lax.map`` would compile as a second copy of the program."""
+    if n == 1:  # one point: unbatched, so that its branches (lax.cond) run one side only
+        return jax.tree.map(lambda a: a[None], fn(*jax.tree.map(lambda a: a[0], flat)))
     if n <= chunk:
         return jax.vmap(lambda a: fn(*a))(flat)
     count = -(-n // chunk)
@@ -164,11 +166,12 @@ def map_batched(fn, args, batch_shape: tuple[int, ...], chunk: int = DEFAULT_CHU
 
 
 def broadcast_to(a, shape: tuple[int, ...]):
-    """``jnp.broadcast_to(a, shape)``; a concrete array is broadcast on the host and put on the device,
-    so that a new batch shape compiles no program (jnp's eager broadcast compiles one per shape)."""
+    """``jnp.broadcast_to(a, shape)``; a concrete array is broadcast on the host (a numpy view), so that a new
+    batch shape compiles no program (jnp's eager broadcast compiles one per shape) and the batch goes to the
+    devices once, chunk by chunk, in :func:`map_points`."""
     if isinstance(a, jax.core.Tracer):
         return jnp.broadcast_to(a, shape)
-    return jax.device_put(np.broadcast_to(np.asarray(a), shape))
+    return np.broadcast_to(np.asarray(a), shape)
 
 
 def broadcast_leaves(tree, batch_shape: tuple[int, ...], point_ndim):
@@ -253,6 +256,9 @@ def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DE
     starts = range(0, len(pick), size)
     run, runners = _compiled(point, shared, points(0), chunk, devices, len(starts))
     ran = lambda i: jax.tree.map(np.asarray, jax.block_until_ready(run(shared, points(i))))  # noqa: E731
+    if len(starts) == 1:  # one chunk: no thread; its outputs back on the device in one call
+        out, out_tree = jax.tree.flatten(ran(0))
+        return out_tree.unflatten(jax.device_put([o[:n].reshape(batch_shape + o.shape[1:]) for o in out]))
     out, out_tree = None, None
     # chunk by chunk into host arrays, ``runners`` chunks at a time, each waited for in its own thread
     with ThreadPoolExecutor(min(runners, len(starts))) as pool:
@@ -262,5 +268,5 @@ def map_points(point: Point, args, batch_shape: tuple[int, ...], chunk: int = DE
                 out = [np.empty((len(pick),) + a.shape[1:], a.dtype) for a in part]
             for o, a in zip(out, part, strict=True):
                 o[i : i + size] = a
-    # device_put, not jnp.asarray: no program to compile for each new batch shape
-    return out_tree.unflatten([jax.device_put(o[:n].reshape(batch_shape + o.shape[1:])) for o in out])
+    # device_put, not jnp.asarray: no program to compile for each new batch shape (one call for every leaf)
+    return out_tree.unflatten(jax.device_put([o[:n].reshape(batch_shape + o.shape[1:]) for o in out]))

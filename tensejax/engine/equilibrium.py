@@ -60,15 +60,19 @@ def _finite(tree):
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in jax.tree.leaves(tree)]))
 
 
-def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options, a0=None) -> Equilibrium:
+def _equilibrium(
+    model: Model, inverse: bool, z0, start, theta, opts: Options, a0=None, loaded: bool = False
+) -> Equilibrium:
     """Continuation from the reference equilibrium z0 to theta = (inputs or output, params, loads):
     from the reference parameters and loads at the same inputs, or, with ``a0``, at the inputs (or
-    output) a0, along one straight path in all of them. ``start`` is CONVERGED where z0 exists, else
-    the status to report (OUTSIDE_WORKSPACE)."""
+    output) a0, along one straight path in all of them; with ``loaded``, z0 is an equilibrium under theta's
+    own parameters and loads at a0, and the path is that of the inputs alone. ``start`` is CONVERGED where z0
+    exists, else the status to report (OUTSIDE_WORKSPACE)."""
+    reference = (lambda params, loads: (params, loads)) if loaded else model.reference
     ok = start == Status.CONVERGED
     stop = jax.lax.stop_gradient
     finite = _finite(theta)
-    ref = model.reference(theta[1], theta[2])
+    ref = reference(theta[1], theta[2])
     z0 = jnp.where(ok & finite, z0, jnp.nan)
     a0 = theta[0] if a0 is None else a0
     reached = continuation(model, inverse, stop(z0), stop((a0, *ref)), stop(theta), opts)
@@ -80,7 +84,7 @@ def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options, a
     # where no equilibrium was found, the inputs are detached and every field is NaN (by jnp.where)
     theta = detached_unless(found, theta)
     _, params, loads = theta
-    theta0 = (stop(a0), *model.reference(params, loads))
+    theta0 = (stop(a0), *reference(params, loads))
     # the last equilibrium reached lies at load factor t (1 when converged): describe and differentiate it there
     theta_t = lerp(theta0, theta, stop(t))
     z = implicit(model, inverse, stop(reached.z), theta_t)
@@ -116,15 +120,23 @@ def _equilibrium(model: Model, inverse: bool, z0, start, theta, opts: Options, a
     )
 
 
-def solve_direct(model: Model, u, params, loads, opts: Options = Options(), u_start=None, q_start=None) -> Equilibrium:
+def solve_direct(
+    model: Model, u, params, loads, opts: Options = Options(), u_start=None, q_start=None, lam_start=None
+) -> Equilibrium:
     """Direct static problem (Sec. 3.1) at one input u: minimise eta over q subject to phi = 0.
 
     Starts from the model's exact reference equilibrium at u and ramps gravity and loads, or, with
     ``u_start``, from the reference equilibrium at u_start along the straight path of the actuators
     (the paper's actuator-path continuation) and of the loads together; ``load_factor`` is then the
     fraction of that path reached (``rho`` the inputs reached). ``q_start``, with ``u_start``, is that
-    equilibrium itself (one of the reference problem at u_start) in place of the model's warm start.
+    equilibrium itself (one of the reference problem at u_start) in place of the model's warm start. With
+    ``lam_start`` too, (q_start, lam_start) is an equilibrium at u_start under ``params`` and ``loads``
+    themselves (tracking: the previous point of a path), and only the inputs move along the path.
     """
+    if lam_start is not None:
+        z0 = jnp.concatenate([q_start, lam_start])
+        start = jnp.where(jnp.all(jnp.isfinite(z0)), Status.CONVERGED, Status.INVALID_INPUT)
+        return _equilibrium(model, False, z0, start, (u, params, loads), opts, u_start, loaded=True)
     p0, l0 = model.reference(params, loads)
     u0 = u if u_start is None else u_start
     q0, ok = model.warm_start(u0, params) if q_start is None else (q_start, jnp.all(jnp.isfinite(q_start)))
