@@ -6,13 +6,11 @@ tracing, and return an :class:`~tensejax.engine.solution.Equilibrium` with a sta
 
 from __future__ import annotations
 
-import math
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..engine.batch import DEFAULT_CHUNK, SMALL_CHUNKS, Point, broadcast_leaves, broadcast_to, map_points
+from ..engine.batch import DEFAULT_CHUNK, Point, broadcast_leaves, broadcast_to, map_points
 from ..engine.continuation import Options, from_values, map_solves, option_values
 from ..engine.equilibrium import detached_unless, implicit, solve_direct, solve_inverse
 from ..engine.kkt import kkt_matrix, reduced_hessian_min_eig
@@ -242,10 +240,10 @@ def track(
     )
     if not path.shape[-2]:  # a path of one point: the solve
         return jax.tree.map(lambda a: jnp.expand_dims(a, len(shape)), first)
-    # a path is a whole scan: one lane for one path (a chunk of copies would repeat it)
-    chunk = 1 if math.prod(shape) == 1 else SMALL_CHUNKS[0]
+    # a path is a whole scan: one path a lane and a program call (the runners take several at once), so that
+    # one program serves any number of paths and a chunk of copies never repeats a path
     args = (path, params, loads, u0, q0, lam0, option_values(opts, shape))
-    rest = map_points(Point(track_point), args, shape, chunk)
+    rest = map_points(Point(track_point), args, shape, 1)
     return finish(rest if first is None else followed(first, rest), False)
 
 

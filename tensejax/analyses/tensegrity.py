@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import math
 
 import jax
 import jax.numpy as jnp
@@ -411,8 +410,7 @@ def track(
             return jax.tree.map(lambda a: jnp.expand_dims(a, len(base)), first)
     u0, q0, lam0 = _given_start(t, start, base, ok=first is not None)
     args = (u, t.layout.pad_params(p), t.layout.pad_loads(f), u0, q0, lam0, option_values(opts, base))
-    chunk = 1 if math.prod(base) == 1 else SMALL_CHUNKS[0]
-    rest = _result(t, map_points(Point(_track_point), args, base, chunk, shared=(t.model,)))
+    rest = _result(t, map_points(Point(_track_point), args, base, 1, shared=(t.model,)))  # a path a lane, as tj.track
     return finish(rest if first is None else followed(first, rest), False)
 
 
