@@ -354,7 +354,7 @@ def test_mixed_batch_keeps_good_points_and_shape():
 def test_traced_solves_equal_the_eager_ones_statuses_included():
     """Under jit and vmap of the caller's code the continuation is traced into the caller's program. Same
     statuses and values as the eager solve (the engine's compiled chunks), failed points included, for the
-    direct and the inverse problem and a batch axis added by the caller's vmap."""
+    direct and the inverse problem, a batch axis added by the caller's vmap, and one point at a time."""
     rho = np.full((2, 3, 3), 2.0)
     rho[0, 0] = [2.0, 2.2, 1.9]
     rho[0, 1] = [0.3, 0.3, 0.3]  # below the workspace tube
@@ -372,7 +372,11 @@ def test_traced_solves_equal_the_eager_ones_statuses_included():
     x, f = np.asarray(eager.x)[good], tripod[good]
     inverse = tj.inverse(x, params, tripod=f)
     inverse_jit = jax.jit(lambda x: tj.inverse(x, params, tripod=f))(x)
-    for traced, ref in ((under_jit, eager), (under_vmap, eager), (inverse_jit, inverse)):
+    # one point at a time under jit: a batch of one is not vmapped (its branches run one side only)
+    one = jax.jit(lambda r, f: tj.solve(r, params, tripod=f))
+    points = [one(rho[i, j][None], tripod[i, j][None]) for i in range(2) for j in range(3)]
+    one_by_one = jax.tree.map(lambda *a: np.concatenate(a).reshape((2, 3) + a[0].shape[1:]), *points)
+    for traced, ref in ((under_jit, eager), (under_vmap, eager), (inverse_jit, inverse), (one_by_one, eager)):
         np.testing.assert_array_equal(np.asarray(traced.status), np.asarray(ref.status))
         np.testing.assert_array_equal(np.asarray(traced.iterations), np.asarray(ref.iterations))
         for field in ("x", "q", "lam", "rho", "load_factor", "min_reduced_hessian_eig", "cable_tension"):
