@@ -10,8 +10,6 @@ import pytest
 import tensejax as tj
 from tensejax import Status, tensegrity
 
-import helpers
-
 P = tj.Params(m=0.002)
 PATH = 2.0 + 1e-2 * np.arange(25)[:, None] * np.array([1.0, -0.5, 0.25])
 
@@ -54,22 +52,22 @@ def test_track_stops_at_the_fold():
 
 
 def test_track_gradients_match_central_differences():
-    """jacfwd through the whole track of the path's last pose and of every cable tension, w.r.t. K and m, equals
-    central differences of fresh tracks."""
+    """Directional derivatives (jax.jvp) through the whole track, of the path's last pose and of every cable
+    tension, along K and along m, equal central differences of fresh tracks."""
 
     def response(km):
         e = tj.track(PATH, tj.Params(K=km[0], m=km[1]))
         return jnp.concatenate([e.x[-1], e.cable_tension.reshape(-1)])
 
     km = np.array([1.0, 0.002])
-    jac = np.asarray(jax.jacfwd(response)(jnp.asarray(km)))
-
-    def values(batch):
-        return np.stack([np.asarray(response(jnp.asarray(v))) for v in batch])
-
-    fd = helpers.central_differences(values, km, 1e-6)
-    np.testing.assert_allclose(jac, fd, atol=1e-6)
-    assert np.abs(jac).max() > 1e-2
+    for direction in np.eye(2):
+        _, jvp = jax.jvp(response, (jnp.asarray(km),), (jnp.asarray(direction),))
+        h = 1e-6
+        fd = np.asarray(response(jnp.asarray(km + h * direction))) - np.asarray(
+            response(jnp.asarray(km - h * direction))
+        )
+        np.testing.assert_allclose(np.asarray(jvp), fd / (2 * h), atol=1e-6)
+        assert np.abs(np.asarray(jvp)).max() > 1e-2
 
 
 def test_structure_track_and_start():

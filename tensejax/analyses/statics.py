@@ -192,6 +192,29 @@ def track_path(model, path, params, loads, u0, q0, lam0, values):
     return jax.lax.scan(step, init, path)[1]
 
 
+def path_steps(n: int) -> int:
+    """The steps a path of n steps is padded to (powers of two from 16): the scan's length is a static shape,
+    so that paths of nearby lengths share one compiled program."""
+    return max(16, 1 << max(n - 1, 0).bit_length())
+
+
+def padded_path(path, batch: int):
+    """A path (..., T, k) (``batch`` leading axes) with its last point repeated up to :func:`path_steps` (T)
+    points: each repeat is a step of length zero from an equilibrium, which converges at once."""
+    xp = jnp if isinstance(path, jax.core.Tracer) else np
+    extra = path_steps(path.shape[batch]) - path.shape[batch]
+    last = xp.take(path, xp.array([path.shape[batch] - 1]), axis=batch)
+    return xp.concatenate([path, xp.repeat(last, extra, axis=batch)], axis=batch)
+
+
+def cut_path(e: Equilibrium, batch: int, steps: int) -> Equilibrium:
+    """The first ``steps`` points of a tracked result (the time axis after ``batch`` leading axes)."""
+    index = (slice(None),) * batch + (slice(0, steps),)
+    if any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves(e)):
+        return jax.tree.map(lambda a: a[index], e)
+    return jax.tree.map(lambda a: jax.device_put(np.asarray(a)[index]), e)
+
+
 def followed(first: Equilibrium, rest: Equilibrium) -> Equilibrium:
     """A path's first point (...) and the points tracked from it (..., T - 1) as one result (..., T): where the
     first failed, every later point is marked as :func:`track_path` marks the points after a failure."""
@@ -242,8 +265,8 @@ def track(
         return jax.tree.map(lambda a: jnp.expand_dims(a, len(shape)), first)
     # a path is a whole scan: one path a lane and a program call (the runners take several at once), so that
     # one program serves any number of paths and a chunk of copies never repeats a path
-    args = (path, params, loads, u0, q0, lam0, option_values(opts, shape))
-    rest = map_points(Point(track_point), args, shape, 1)
+    args = (padded_path(path, len(shape)), params, loads, u0, q0, lam0, option_values(opts, shape))
+    rest = cut_path(map_points(Point(track_point), args, shape, 1), len(shape), path.shape[-2])
     return finish(rest if first is None else followed(first, rest), False)
 
 

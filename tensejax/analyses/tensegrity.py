@@ -39,7 +39,7 @@ from ..engine.solution import Equilibrium, Status
 from ..models import nodal
 from ..models.nodal import StructureParams
 from ..structures import description
-from .statics import equilibrium_start, finish, followed, solver_options, track_path
+from .statics import cut_path, equilibrium_start, finish, followed, padded_path, solver_options, track_path
 from .stiffness import Compliance, node_response
 
 
@@ -409,8 +409,11 @@ def track(
         if not u.shape[-2]:
             return jax.tree.map(lambda a: jnp.expand_dims(a, len(base)), first)
     u0, q0, lam0 = _given_start(t, start, base, ok=first is not None)
-    args = (u, t.layout.pad_params(p), t.layout.pad_loads(f), u0, q0, lam0, option_values(opts, base))
-    rest = _result(t, map_points(Point(_track_point), args, base, 1, shared=(t.model,)))  # a path a lane, as tj.track
+    steps = u.shape[-2]
+    args = (padded_path(u, len(base)), t.layout.pad_params(p), t.layout.pad_loads(f), u0, q0, lam0,
+            option_values(opts, base))  # fmt: skip
+    rest = map_points(Point(_track_point), args, base, 1, shared=(t.model,))  # a path a lane, as tj.track
+    rest = _result(t, cut_path(rest, len(base), steps))
     return finish(rest if first is None else followed(first, rest), False)
 
 
