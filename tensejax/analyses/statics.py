@@ -22,6 +22,12 @@ def _concrete(a) -> bool:
     return not isinstance(a, jax.core.Tracer)
 
 
+def as_float(a):
+    """``a`` as a float array: numpy where concrete (no device transfer, no dispatch: the batch goes to the
+    devices once, in :func:`~tensejax.engine.batch.map_points`), jax.numpy where traced."""
+    return np.asarray(a, dtype=float) if _concrete(a) else jnp.asarray(a, dtype=float)
+
+
 def validate_params(params: Params) -> Params:
     """Check parameter values a user can get wrong; raise ValueError with a sentence to act on."""
     if not isinstance(params, Params):
@@ -39,8 +45,8 @@ def validate_params(params: Params) -> Params:
 
 
 def _loads(forces, tripod) -> Loads:
-    forces = jnp.zeros((3, 3)) if forces is None else jnp.asarray(forces, dtype=float)
-    tripod = jnp.zeros(3) if tripod is None else jnp.asarray(tripod, dtype=float)
+    forces = np.zeros((3, 3)) if forces is None else as_float(forces)
+    tripod = np.zeros(3) if tripod is None else as_float(tripod)
     if forces.shape[-2:] != (3, 3):
         raise ValueError(f"forces must have shape (..., 3, 3) (node i, component), got {forces.shape}")
     if tripod.shape[-1:] != (3,):
@@ -51,11 +57,11 @@ def _loads(forces, tripod) -> Loads:
 def broadcast_points(points, name, params, forces, tripod):
     """Points (..., 3) (actuator lengths or poses, called ``name`` in errors), params and loads checked and
     broadcast to one batch shape, returned with it."""
-    points = jnp.asarray(points, dtype=float)
+    points = as_float(points)
     if points.ndim == 0 or points.shape[-1] != 3:
         raise ValueError(f"{name} must have shape (..., 3), got {points.shape}")
     params = validate_params(params)
-    params = Params(*(jnp.asarray(v, dtype=float) for v in params))
+    params = Params(*(as_float(v) for v in params))
     loads = _loads(forces, tripod)
     shape = jnp.broadcast_shapes(
         points.shape[:-1], loads.forces.shape[:-2], loads.tripod.shape[:-1], *(jnp.shape(v) for v in params)

@@ -303,8 +303,11 @@ def starts(t: Tensegrity, u, opts: Options, chunk: int = DEFAULT_CHUNK, spacing:
     if not far.size:
         return u0, q0
     at = ref + nodes[far] * h
-    on_device = jax.device_put(at)  # (jnp.asarray would compile a program for each new shape)
+    # a lone anchor runs twice, so that the anchors of every structure of a bucket share one (16-lane) program
+    # whatever their count (a single point has a program of its own, batch.SMALL_CHUNKS)
+    on_device = jax.device_put(np.repeat(at, 2, axis=0) if len(at) == 1 else at)
     e = _batched(t, on_device, *broadcast(t, on_device, None, t.loads)[1:3], opts, chunk, False)
+    e = jax.tree.map(lambda a: np.asarray(a)[: len(at)], e)
     found = (np.asarray(e.status) == Status.CONVERGED)[:, None]
     table_u = np.broadcast_to(ref, nodes.shape).copy()
     table_q = np.broadcast_to(t.model.data.q_ref, (len(nodes), t.model.n_q)).copy()

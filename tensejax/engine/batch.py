@@ -23,9 +23,9 @@ from .cache import exported
 DEFAULT_CHUNK = 256
 
 # The smaller chunks a batch of fewer points than a chunk runs in (:func:`fitted_chunk`), one compiled
-# program each: a point or a handful cost 16 lanes, not 256 (one lane was measured 1.7x faster for a single
-# point, 3.6 ms against 6.3 ms, for one more program per solver: CHANGELOG.md).
-SMALL_CHUNKS = (16,)
+# program each: one point runs alone (unbatched: 1.3 ms eager against 2.6 ms in 16 lanes, benchmarks/README.md,
+# "One equilibrium at a time"), a handful in 16 lanes, not 256.
+SMALL_CHUNKS = (1, 16)
 
 
 def fitted_chunk(n: int, devices: int, chunk: int) -> int:
