@@ -372,9 +372,8 @@ def test_traced_solves_equal_the_eager_ones_statuses_included():
     x, f = np.asarray(eager.x)[good], tripod[good]
     inverse = tj.inverse(x, params, tripod=f)
     inverse_jit = jax.jit(lambda x: tj.inverse(x, params, tripod=f))(x)
-    # one point at a time under jit: a batch of one is not vmapped (its branches run one side only)
-    one = jax.jit(lambda r, f: tj.solve(r, params, tripod=f))
-    points = [one(rho[i, j][None], tripod[i, j][None]) for i in range(2) for j in range(3)]
+    # one point at a time: a batch of one runs alone and is not vmapped (its branches run one side only)
+    points = [tj.solve(rho[i, j][None], params, tripod=tripod[i, j][None]) for i in range(2) for j in range(3)]
     one_by_one = jax.tree.map(lambda *a: np.concatenate(a).reshape((2, 3) + a[0].shape[1:]), *points)
     for traced, ref in ((under_jit, eager), (under_vmap, eager), (inverse_jit, inverse), (one_by_one, eager)):
         np.testing.assert_array_equal(np.asarray(traced.status), np.asarray(ref.status))
