@@ -288,3 +288,22 @@ def test_free_prism_gradients_and_compliance():
     fd = ((moved[0][3] - moved[0][1]) - (moved[1][3] - moved[1][1])) / (2 * h)
     np.testing.assert_allclose(predicted, fd, atol=1e-7)
     assert predicted @ d > 1e-3  # the spring's ends move apart
+
+
+def test_a_second_free_structure_of_a_bucket_compiles_nothing():
+    """The gauge is data: another free prism of the same bucket (other rest and bar lengths) prepares, solves, and
+    has its modes and compliance without tracing or compiling a program."""
+    import helpers
+
+    def run(rest, bar):
+        d = free_prism(masses=True).to_dict()
+        for m in d["members"]:
+            m.update({"rest_length": rest} if m["type"] == "spring" else {"length": bar})
+        t = tensegrity.prepare(from_dict(d))
+        return t, tensegrity.solve(t), analyses.modes(t), tensegrity.compliance(t, ["T0"])
+
+    first = run(REST, BAR)
+    (t, e, m, c), events = helpers.compiled_by(lambda: run(0.45, 2.2))
+    assert t.bucket == first[0].bucket and events == []
+    assert int(e.status) == int(m.status) == Status.CONVERGED and np.all(np.isfinite(np.asarray(c.full)))
+    assert not np.allclose(np.asarray(e.nodes), np.asarray(first[1].nodes))
