@@ -89,6 +89,20 @@ def mechanism_3d(equilibrium, *, params, tripod: bool = True, ax=None, title: st
     return fig
 
 
+def one_point(structure, equilibrium, who: str):
+    """(the description, node positions (N, 3), member forces or None) of ``structure`` (a Structure or a prepared
+    Tensegrity) at one point of ``equilibrium`` (None: the drawing, without forces); ValueError (``who`` names the
+    caller) for a batch."""
+    s = getattr(structure, "structure", structure)
+    x = np.asarray(s.positions if equilibrium is None else equilibrium.nodes, dtype=float)
+    if x.shape != s.positions.shape:
+        raise ValueError(
+            f"{who} one equilibrium, got nodes of shape {x.shape}: pick a point first, e.g. "
+            "jax.tree.map(lambda v: v[i], eq)"
+        )
+    return s, x, None if equilibrium is None else np.asarray(equilibrium.member_force, dtype=float)
+
+
 def slack_members(s, force) -> np.ndarray:
     """Which members of ``s`` are slack under ``force`` (None: none): cables and tension-only springs with a
     force <= 0."""
@@ -127,14 +141,7 @@ def structure_3d(
     from matplotlib.lines import Line2D
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    s = getattr(structure, "structure", structure)
-    x = np.asarray(s.positions if equilibrium is None else equilibrium.nodes, dtype=float)
-    if x.shape != s.positions.shape:
-        raise ValueError(
-            f"structure_3d draws one equilibrium, got nodes of shape {x.shape}: "
-            "pick a point first, e.g. jax.tree.map(lambda v: v[i], eq)"
-        )
-    force = None if equilibrium is None else np.asarray(equilibrium.member_force, dtype=float)
+    s, x, force = one_point(structure, equilibrium, "structure_3d draws")
     if ax is None:
         fig = plt.figure(figsize=(7.5, 6.5))
         ax = fig.add_subplot(projection="3d")

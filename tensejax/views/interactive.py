@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..engine.solution import Status
-from .drawing import node_forces, slack_members
+from .drawing import node_forces, one_point, slack_members
 
 
 def _segments(x, members, values):
@@ -31,14 +31,7 @@ def structure_view(structure, equilibrium=None, *, loads=None, params=None, arro
     weights, default the described ones."""
     import plotly.graph_objects as go
 
-    s = getattr(structure, "structure", structure)
-    x = np.asarray(s.positions if equilibrium is None else equilibrium.nodes, dtype=float)
-    if x.shape != s.positions.shape:
-        raise ValueError(
-            f"structure_view shows one equilibrium, got nodes of shape {x.shape}: "
-            "pick a point first, e.g. jax.tree.map(lambda v: v[i], eq)"
-        )
-    force = None if equilibrium is None else np.asarray(equilibrium.member_force, dtype=float)
+    s, x, force = one_point(structure, equilibrium, "structure_view shows")
     lengths = np.linalg.norm(x[[m.j for m in s.members]] - x[[m.i for m in s.members]], axis=1)
     slack = slack_members(s, force)
     top = 1.0 if force is None else max(float(np.nanmax(np.abs(force))), 1e-12)
