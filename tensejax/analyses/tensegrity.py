@@ -39,6 +39,7 @@ from ..engine.solution import Equilibrium, Status
 from ..models import nodal
 from ..models.nodal import StructureParams
 from ..structures import description
+from . import large
 from .statics import cut_path, equilibrium_start, finish, followed, padded_path, solver_options, track_path
 from .stiffness import Compliance, node_response
 
@@ -95,14 +96,24 @@ def _relax(model, q0, u, params, loads, scales, values):
     return relax(model, q0, u, params, loads, ell=scales[0], k=scales[1], opts=from_values(values))
 
 
-def prepare(s, *, options: Options | None = None, bucket=None) -> Tensegrity:
+def prepare(s, *, options: Options | None = None, bucket=None, solver: str = "auto") -> Tensegrity | large.Large:
     """Build the nodal model of ``s`` (a :class:`~tensejax.structure.Structure`, a description dict
     or a path to a JSON file) and find its reference equilibrium from the drawing. ``bucket``: the sizes
     to pad it to (a :class:`~tensejax.models.nodal.Bucket`; default the smallest that holds it,
     :func:`~tensejax.models.nodal.bucket_of`): every structure of a bucket shares its compiled programs.
+    ``solver``: ``"dense"`` (the compiled, batched engine), ``"sparse"`` (:mod:`tensejax.analyses.large`: sparse
+    matrices, for structures of thousands of members) or ``"auto"``: sparse where the bucket's KKT system has
+    more than :data:`~tensejax.analyses.large.SPARSE_ABOVE` unknowns.
     An equal description with equal options gives the same prepared structure (the last eight are kept)."""
     if not isinstance(s, description.Structure):
         s = description.from_dict(s) if isinstance(s, dict) else description.load(s)
+    if solver not in ("auto", "dense", "sparse"):
+        raise ValueError(f"solver must be 'auto', 'dense' or 'sparse', got {solver!r}")
+    if solver == "auto":
+        b = nodal.bucket_of(s) if bucket is None else nodal.Bucket(*bucket)
+        solver = "sparse" if b.coordinates + b.constraints > large.SPARSE_ABOVE else "dense"
+    if solver == "sparse":
+        return large.prepare(s, options or Options())
     return _prepared(json.dumps(s.to_dict()), options or Options(), None if bucket is None else tuple(bucket))
 
 
@@ -373,6 +384,10 @@ def solve(
     require_reference(t)
     u, params, loads, shape = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
     opts = solver_options(options, criterion=criterion, tol=tol)
+    if isinstance(t, large.Large):
+        if start is not None:
+            raise ValueError("start= is not available for a structure on the sparse solver (solver='sparse')")
+        return finish(large.solve(t, u, params, loads, opts), throw)
     if isinstance(start, Equilibrium):
         args = (u, t.layout.pad_params(params), t.layout.pad_loads(loads), *_given_start(t, start, shape))
         e = map_solves(Point(_point_from), args, shape, chunk_of(t, chunk), opts, lambda e: e.status, shared=(t.model,))
@@ -475,8 +490,13 @@ def compliance(
     names = [nodes] if isinstance(nodes, str) else list(nodes)
     index = np.array([t.structure.node(n) for n in names], dtype=np.int32)
     u, params, loads, shape = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
-    # the structure's solve program, then one small program for the response (none of the continuation)
     opts = solver_options(options)
+    if isinstance(t, large.Large):
+        e = large.solve(t, u, params, loads, opts)
+        c = jnp.asarray(large.compliance(t, e, index, params, loads))
+        blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)
+        return Compliance(c, blocks, e, e.status)
+    # the structure's solve program, then one small program for the response (none of the continuation)
     e = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk))
     padded = (t.layout.pad_params(params), t.layout.pad_loads(loads))
     args = (e.q, e.lam, e.rho, *padded, e.status == Status.CONVERGED)

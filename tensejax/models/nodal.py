@@ -52,6 +52,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.sparse as sp
 
 from ..engine.model import Description, Kind, Model
 from ..engine.solution import Status
@@ -86,16 +87,11 @@ def support_basis(kind: str, direction) -> np.ndarray:
     return np.stack([e1, np.cross(d, e1)], axis=1)
 
 
-def node_map(s: Structure) -> np.ndarray:
-    """The structure's own coordinate map (3N, n_q): node displacements = T q, the bases B_k in the rows of
-    node k."""
+def node_map(s: Structure) -> sp.csr_matrix:
+    """The structure's own coordinate map (3N, n_q), sparse: node displacements = T q, the bases B_k in the rows
+    of node k."""
     bases = [support_basis(kind, d) for kind, d in s.supports]
-    T = np.zeros((3 * len(bases), sum(B.shape[1] for B in bases)))
-    col = 0
-    for k, B in enumerate(bases):
-        T[3 * k : 3 * k + 3, col : col + B.shape[1]] = B
-        col += B.shape[1]
-    return T
+    return sp.block_diag(bases, format="csr") if bases else sp.csr_matrix((0, 0))
 
 
 def rigid_fields(x, centre):
@@ -356,7 +352,7 @@ def data(lay: Layout, q_ref=None, u_ref=None, params_ref=None, loads_ref=None) -
     without q_ref the warm start is the drawing (q = 0), which is not an equilibrium: use it only to relax."""
     s, b = lay.structure, lay.bucket
     T = np.zeros((3 * b.nodes, b.coordinates))
-    T[: 3 * len(s.node_names), lay.coordinates] = node_map(s)
+    T[: 3 * len(s.node_names), lay.coordinates] = node_map(s).toarray()
     linear = np.zeros((b.constraints, b.coordinates))
     linear[np.arange(lay.pinned), np.arange(lay.pinned)] = 1.0
     linear[lay.pinned : lay.first, lay.coordinates] = lay.gauge
@@ -465,10 +461,16 @@ def _norm(v):
 KINK = 1e-12
 
 
+def stretch(v, rest_length, tension_only):
+    """The stretch s = |v| - l0 of springs of member vectors v (..., 3); 0 for a tension-only one within
+    :data:`KINK` of its rest length or shorter."""
+    length = _norm(v)
+    s = length - rest_length
+    return jnp.where(tension_only & (s <= KINK * length), 0.0, s)
+
+
 def spring_stretch(d: Data, x, p: StructureParams):
-    length = _norm(d.springs @ x)
-    s = length - p.rest_length
-    return jnp.where(d.tension_only & (s <= KINK * length), 0.0, s)
+    return stretch(d.springs @ x, p.rest_length, d.tension_only)
 
 
 def energy(d: Data, q, u, params: StructureParams, loads) -> jax.Array:

@@ -86,17 +86,19 @@ def dome(sectors: int = 6, rings: int = 2, *, radius: float = 1.0, rise: float =
 
 
 def tower(stages: int = 3, bars: int = 3, *, radius: float = 1.0, height: float = 1.0, stiffness: float = 1.0,
-          rest_length: float = 0.0, bar_length: float | None = None) -> Structure:  # fmt: skip
+          rest_length: float = 0.8, bar_length: float | None = None, twist: float | None = None) -> Structure:  # fmt: skip
     """A tower of ``stages`` prisms of ``bars`` struts: rings ``R{k}_{i}`` (k = 0 .. stages) of ``bars`` nodes
-    on circles of ``radius``, ``height`` apart, each drawn turned by 120 degrees from the one below (a drawing,
-    not the equilibrium); in stage k a bar from ring k node i to ring k + 1 node i, a spring from ring k node
-    i + 1 to ring k + 1 node i (the verticals) and springs around ring k + 1; ring 0 fixed. Springs of
-    ``stiffness`` and ``rest_length``; bars of ``bar_length`` (default the drawn one). Every stage of the
-    tower is a Kenner prism (``tensejax/structures/examples/kenner*.json`` for one stage), whose equilibrium twist
-    is pi/2 + pi/bars. The output is the top ring's centre."""
+    on circles of ``radius``, ``height`` apart, each drawn turned by ``twist`` degrees from the one below; in
+    stage k a bar from ring k node i to ring k + 1 node i, a spring from ring k node i + 1 to ring k + 1 node i
+    (the verticals) and springs around ring k + 1; ring 0 fixed. Springs of ``stiffness`` and ``rest_length``
+    (shorter than drawn: the tower is prestressed; with rest length 0 the springs pull the inner stages flat);
+    bars of ``bar_length`` (default the drawn one). Every stage of the tower is a Kenner prism
+    (``tensejax/structures/examples/kenner*.json`` for one stage), whose equilibrium twist is 90 + 180 / bars
+    degrees, the default ``twist``: the drawing then needs only its heights and radii relaxed. The output is the
+    top ring's centre."""
     stages, bars = _check("stages", stages, 1), _check("bars", bars, 3)
     b = Builder(f"tower {stages} x {bars}")
-    turn = math.radians(120.0)
+    turn = math.radians(90.0 + 180.0 / bars if twist is None else twist)
     points = lambda k: [  # noqa: E731
         [radius * math.cos(2 * math.pi * i / bars + k * turn), radius * math.sin(2 * math.pi * i / bars + k * turn),
          k * height]

@@ -1,0 +1,275 @@
+"""Large structures: the statics of :mod:`tensejax.analyses.tensegrity` on sparse matrices.
+
+:func:`tensejax.tensegrity.prepare` gives a :class:`Large` structure where the dense engine would hold too much
+(``solver="sparse"``, or ``"auto"`` above :data:`SPARSE_ABOVE` KKT unknowns): the member-by-member nodal model
+(:mod:`tensejax.models.members`), relaxed from the drawing and solved by load continuation on the sparse KKT
+system (:mod:`tensejax.engine.sparse`). :func:`tensejax.tensegrity.solve` and :func:`tensejax.tensegrity.compliance`
+take it as they take a dense one and return the same results; a batch runs point by point, each point from the
+reference along the straight path of its inputs, parameters and loads (no anchors). Derivatives are exact
+(implicit differentiation, one sparse solve per direction): :func:`derivative` gives the tangent of an
+equilibrium along any change of its inputs, parameters and loads.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..engine import sparse
+from ..engine.continuation import Options
+from ..engine.kkt import lerp
+from ..engine.solution import Equilibrium, Status
+from ..models import members
+from ..models.nodal import StructureParams
+from ..structures import description
+
+#: ``solver="auto"`` takes the sparse path for structures whose KKT system (coordinates and constraints, padded
+#: to the dense engine's bucket) has more unknowns than this (benchmarks/README.md, "Large structures")
+SPARSE_ABOVE = 384
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Large:
+    """A large structure ready for analysis: its member-by-member form (``layout``: the
+    :class:`~tensejax.models.members.Sparse`), its KKT sparsity, the described params, loads and inputs, and the
+    reference equilibrium ``z_ref = (q, lambda)`` (lambda without the gauge's) with its status."""
+
+    structure: description.Structure
+    layout: members.Sparse
+    pattern: members.Pattern
+    params: StructureParams
+    loads: jax.Array
+    inputs: jax.Array
+    z: np.ndarray  # the reference equilibrium, the gauge's multipliers included
+    status: int
+    residual: float
+    options: Options
+
+    @property
+    def z_ref(self) -> jax.Array:
+        return jnp.asarray(self.z[: self.layout.n_q + len(self.layout.constraints)])
+
+    @property
+    def nodes_ref(self) -> np.ndarray:
+        return np.asarray(members.positions(self.layout.data, self.z[: self.layout.n_q]))
+
+    @property
+    def x_ref(self) -> jax.Array:
+        return members.output(self.layout.data, jnp.asarray(self.z[: self.layout.n_q]))
+
+
+# --- compiled programs: the structure's arrays are arguments, so every structure of the same sizes shares them
+
+
+@jax.jit
+def _residual(d, z, theta0, theta1, t):
+    return members.residual(d, z, *lerp(theta0, theta1, t))
+
+
+@jax.jit
+def _blocks(d, z, theta0, theta1, t):
+    u, p, _ = lerp(theta0, theta1, t)
+    return members.blocks(d, z, u, p)
+
+
+@jax.jit
+def _dF_dt(d, z, theta0, theta1, t):
+    return jax.jvp(lambda s: members.residual(d, z, *lerp(theta0, theta1, s)), (t,), (jnp.ones_like(t),))[1]
+
+
+@jax.jit
+def _dF_dtheta(d, z, theta, dtheta):
+    return jax.jvp(lambda th: members.residual(d, z, *th), (theta,), (dtheta,))[1]
+
+
+@jax.jit
+def _energy(d, q, theta):
+    return members.energy(d, q, *theta)
+
+
+@jax.jit
+def _constraints(d, q, theta):
+    return members.constraints(d, q, *theta[:2])
+
+
+@jax.jit
+def _admissible(d, z):
+    n = d.gauge.shape[1]
+    return members.admissible(d, z[n : n + d.con_i.shape[0]])
+
+
+@functools.partial(jax.jit, static_argnums=3)
+def _describe(d, z, theta, n_members):
+    u, p, f = theta
+    n = d.gauge.shape[1]
+    length, force, spring_length = members.member_forces(d, z, u, p, n_members)
+    lam = z[n:]
+    act = jax.grad(members.lagrangian, argnums=3)(d, z[:n], lam, u, p, f)
+    x = members.positions(d, z[:n])
+    ell = members.resolve(d, u, p).length
+    return x, members.output(d, z[:n]), act, length, force, spring_length, 2.0 * lam[: d.con_i.shape[0]] * ell
+
+
+class _Path:
+    """The continuation problem (:class:`tensejax.engine.sparse.Problem`) from theta0 to theta1."""
+
+    def __init__(self, t: Large, theta0, theta1):
+        self.t, self.theta0, self.theta1 = t, theta0, theta1
+        self.d, self.n_q = t.layout.data, t.layout.n_q
+
+    def residual(self, z, s):
+        return np.asarray(_residual(self.d, z, self.theta0, self.theta1, s))
+
+    def matrices(self, z, s):
+        return members.hessian_and_jacobian(self.t.pattern, *_blocks(self.d, z, self.theta0, self.theta1, s))
+
+    def dF_dt(self, z, s):
+        return np.asarray(_dF_dt(self.d, z, self.theta0, self.theta1, s))
+
+    def admissible(self, z):
+        return int(_admissible(self.d, z))
+
+    def energy(self, q):
+        return float(_energy(self.d, q, self.theta0))
+
+    def constraints(self, q):
+        return np.asarray(_constraints(self.d, q, self.theta0))
+
+
+def _theta(u, p, f):
+    return (jnp.asarray(u, dtype=float), StructureParams(*(jnp.asarray(a, dtype=float) for a in p)),
+            jnp.asarray(f, dtype=float))  # fmt: skip
+
+
+def prepare(s: description.Structure, opts: Options) -> Large:
+    """The :class:`Large` form of ``s`` with its reference equilibrium relaxed from the drawing (as
+    :func:`tensejax.tensegrity.prepare`; the last eight are kept)."""
+    return _prepared(json.dumps(s.to_dict()), opts)
+
+
+@functools.lru_cache(maxsize=8)
+def _prepared(text: str, opts: Options) -> Large:
+    from .tensegrity import _scales, refuse_unbalanced
+
+    s = description.from_dict(json.loads(text))
+    m = members.build(s)
+    u, p, f = members.reference(s)
+    refuse_unbalanced(m, f, p)
+    t = Large(s, m, members.pattern(m), p, f, u, np.zeros(m.n_z), Status.MAX_STEPS, np.inf, opts)
+    theta = _theta(u, p, f)
+    path = _Path(t, theta, theta)
+    ell, k = _scales(s)
+    z0, _ = sparse.relax(path, np.zeros(m.n_q), ell=ell, k=k, opts=opts)
+    r = sparse.continuation(path, z0, opts)  # Newton at t = 0, then the checks of every equilibrium
+    return dataclasses.replace(t, z=r.z, status=int(r.status), residual=r.residual)
+
+
+def _point(t: Large, u, p, f, opts: Options):
+    """One point's equilibrium from the reference: the :class:`Equilibrium` fields (numpy) and the factorisation."""
+    theta0, theta1 = _theta(t.inputs, t.params, t.loads), _theta(u, p, f)
+    if not all(np.all(np.isfinite(np.asarray(a))) for a in jax.tree.leaves(theta1)):
+        return _fields(t, t.z, theta1, Status.INVALID_INPUT, 0, np.inf, 0.0, None, opts)
+    r = sparse.continuation(_Path(t, theta0, theta1), t.z, opts)
+    theta = lerp(theta0, theta1, r.t)
+    return _fields(t, r.z, theta, r.status, r.iterations, r.residual, r.t, r.lu, opts)
+
+
+def _fields(t: Large, z, theta, status, iterations, residual, load_factor, lu, opts):
+    m = t.layout
+    x, out, act, length, force, spring_length, tension = (np.asarray(a) for a in _describe(m.data, z, theta, len(t.structure.members)))
+    eig, stab = -np.inf, False
+    if lu is not None and np.all(np.isfinite(z)):
+        H, A = members.hessian_and_jacobian(t.pattern, *_blocks(m.data, z, theta, theta, 0.0))
+        stab = sparse.stable(H, A)
+        eig = sparse.lowest_eigenvalue(lu, m.n_q, stab)
+    n_c = len(m.constraints)
+    gauge = np.max(np.abs(z[m.n_q + n_c :]), initial=0.0)
+    if status == Status.CONVERGED and len(m.gauge):
+        from .tensegrity import GAUGE_TOLERANCE
+
+        if gauge > GAUGE_TOLERANCE * np.max(np.abs(force), initial=0.0):
+            status = Status.UNBALANCED
+    return dict(
+        x=out, q=z[: m.n_q], lam=z[m.n_q : m.n_q + n_c], rho=np.asarray(theta[0]), nodes=x, cable_tension=tension,
+        actuator_force=act, spring_length=spring_length, member_length=length, member_force=force,
+        residual=np.float64(residual), iterations=np.int32(iterations), min_reduced_hessian_eig=np.float64(eig),
+        stable=np.bool_(stab), status=np.int32(status), load_factor=np.float64(load_factor),
+    )  # fmt: skip
+
+
+def solve(t: Large, u, params: StructureParams, loads, opts: Options, progress=None) -> Equilibrium:
+    """The equilibria at inputs u (..., n_inputs) under params and loads broadcast to the same batch shape
+    (:func:`tensejax.tensegrity.broadcast`), point by point."""
+    shape = u.shape[:-1]
+    n = math.prod(shape)
+    flat = lambda a, k: np.asarray(a).reshape((n,) + np.shape(a)[len(shape) :])  # noqa: E731
+    U, F = flat(u, 1), flat(loads, 2)
+    P = StructureParams(*(flat(a, 1) for a in params))
+    points = []
+    for i in range(n):
+        points.append(_point(t, U[i], StructureParams(*(a[i] for a in P)), F[i], opts))
+        if progress:
+            progress(1)
+    if not n:
+        points = [_point(t, t.inputs, t.params, t.loads, opts)]
+    out = {k: np.stack([p[k] for p in points]).reshape(shape + np.shape(points[0][k])) if n else
+           np.zeros(shape + np.shape(points[0][k]), np.asarray(points[0][k]).dtype) for k in points[0]}  # fmt: skip
+    return Equilibrium(**{k: jnp.asarray(v) for k, v in out.items()})
+
+
+def compliance(t: Large, e: Equilibrium, index: np.ndarray, params: StructureParams, loads) -> np.ndarray:
+    """dx/df (..., 3n, 3n) of the nodes ``index`` at the equilibria e (:func:`solve`): G K^-1 [G^T; 0], G = dx/dq
+    of those nodes, one sparse factorisation per point for every node and direction; NaN unless CONVERGED."""
+    m = t.layout
+    shape = e.status.shape
+    n = math.prod(shape)
+    cols = (3 * index[:, None] + np.arange(3)).ravel()
+    G = m.T[cols]  # (3n, n_q)
+    out = np.full((n, len(cols), len(cols)), np.nan)
+    status = np.asarray(e.status).reshape(n)
+    flat = lambda a: np.asarray(a).reshape((n,) + np.shape(a)[len(shape) :])  # noqa: E731
+    q, lam, rho, f = flat(e.q), flat(e.lam), flat(e.rho), flat(loads)
+    P = StructureParams(*(flat(np.broadcast_to(a, shape + np.shape(b))) for a, b in zip(params, t.params, strict=True)))
+    for i in np.flatnonzero(status == Status.CONVERGED):
+        theta = _theta(rho[i], StructureParams(*(a[i] for a in P)), f[i])
+        z = np.concatenate([q[i], lam[i], _gauge_multipliers(t, q[i], lam[i], theta)])
+        H, A = members.hessian_and_jacobian(t.pattern, *_blocks(m.data, z, theta, theta, 0.0))
+        rhs = np.zeros((m.n_z, len(cols)))
+        rhs[: m.n_q] = G.T.toarray()
+        out[i] = G @ sparse.factor(sparse.kkt(H, A)).solve(rhs)[: m.n_q]
+    return out.reshape(shape + out.shape[1:])
+
+
+def _gauge_multipliers(t: Large, q, lam, theta) -> np.ndarray:
+    """The gauge's multipliers at (q, lam): least squares, zero for a supported structure."""
+    r = len(t.layout.gauge)
+    if not r:
+        return np.zeros(0)
+    g = np.asarray(_residual(t.layout.data, np.concatenate([q, lam, np.zeros(r)]), theta, theta, 0.0))[: t.layout.n_q]
+    return -np.linalg.lstsq(t.layout.gauge.T, g, rcond=None)[0]
+
+
+def derivative(t: Large, e: Equilibrium, params: StructureParams, loads, dinputs=None, dparams=None, dloads=None):
+    """The tangent of one equilibrium ``e`` of ``t`` (:func:`solve` under ``params`` and ``loads``, CONVERGED, one
+    point) along a change (dinputs, dparams, dloads) of its inputs, params and loads (each None: no change):
+    implicit differentiation of the KKT system, K dz = -dF/dtheta, one sparse solve. Returns (dq, dlambda,
+    dnodes (N, 3))."""
+    if int(np.asarray(e.status)) != Status.CONVERGED:
+        raise ValueError("derivative needs a CONVERGED equilibrium")
+    m = t.layout
+    theta = _theta(e.rho, params, loads)
+    zero = jax.tree.map(jnp.zeros_like, theta)
+    dtheta = (zero[0] if dinputs is None else jnp.asarray(dinputs, dtype=float),
+              zero[1] if dparams is None else StructureParams(*(jnp.asarray(a, dtype=float) for a in dparams)),
+              zero[2] if dloads is None else jnp.asarray(dloads, dtype=float))  # fmt: skip
+    z = np.concatenate([np.asarray(e.q), np.asarray(e.lam), _gauge_multipliers(t, np.asarray(e.q), np.asarray(e.lam), theta)])
+    H, A = members.hessian_and_jacobian(t.pattern, *_blocks(m.data, z, theta, theta, 0.0))
+    dz = sparse.factor(sparse.kkt(H, A)).solve(-np.asarray(_dF_dtheta(m.data, z, theta, dtheta)))
+    dx = np.asarray(m.T @ dz[: m.n_q]).reshape(-1, 3)
+    return dz[: m.n_q], dz[m.n_q : m.n_q + len(m.constraints)], dx
