@@ -50,6 +50,7 @@ class Large:
     status: int
     residual: float
     options: Options
+    origin: sparse.Start | None  # the reference as continuation's start (None where it was not found)
 
     @property
     def z_ref(self) -> jax.Array:
@@ -126,8 +127,11 @@ class _Path:
     def residual(self, z, s):
         return np.asarray(_residual(self.d, z, self.theta0, self.theta1, s))
 
-    def matrices(self, z, s):
-        return members.hessian_and_jacobian(self.t.pattern, *_blocks(self.d, z, self.theta0, self.theta1, s))
+    def kkt(self, z, s, **shifts):
+        return members.kkt_matrix(self.t.pattern, *_blocks(self.d, z, self.theta0, self.theta1, s), **shifts)
+
+    def scales(self, K):
+        return _scales_of(self.t.pattern, K)
 
     def dF_dt(self, z, s):
         return np.asarray(_dF_dt(self.d, z, self.theta0, self.theta1, s))
@@ -140,6 +144,12 @@ class _Path:
 
     def constraints(self, q):
         return np.asarray(_constraints(self.d, q, self.theta0))
+
+
+def _scales_of(pat: members.Pattern, K) -> tuple[float, float]:
+    """The largest entries of the H and A blocks of K."""
+    tiny = np.finfo(float).tiny
+    return max(np.max(np.abs(K.data[pat.in_h]), initial=0.0), tiny), max(np.max(np.abs(K.data[pat.in_a]), initial=0.0), tiny)
 
 
 def _theta(u, p, f):
@@ -161,12 +171,14 @@ def _prepared(text: str, opts: Options) -> Large:
     m = members.build(s)
     u, p, f = members.reference(s)
     refuse_unbalanced(m, f, p)
-    t = Large(s, m, members.pattern(m), p, f, u, np.zeros(m.n_z), Status.MAX_STEPS, np.inf, opts)
+    t = Large(s, m, members.pattern(m), p, f, u, np.zeros(m.n_z), Status.MAX_STEPS, np.inf, opts, None)
     theta = _theta(u, p, f)
     path = _Path(t, theta, theta)
     ell, k = _scales(s)
-    z0, _ = sparse.relax(path, np.zeros(m.n_q), ell=ell, k=k, opts=opts)
-    r = sparse.continuation(path, z0, opts)  # Newton at t = 0, then the checks of every equilibrium
+    z0, _ = sparse.relax(path, np.zeros(m.n_q), ell=ell, k=k, opts=opts._replace(criterion="exact"))
+    r = sparse.start(path, z0, opts._replace(criterion="exact"))  # Newton at t = 0, then every equilibrium's checks
+    if isinstance(r, sparse.Start):
+        return dataclasses.replace(t, z=r.z, status=int(Status.CONVERGED), residual=r.residual, origin=r)
     return dataclasses.replace(t, z=r.z, status=int(r.status), residual=r.residual)
 
 
@@ -174,20 +186,16 @@ def _point(t: Large, u, p, f, opts: Options):
     """One point's equilibrium from the reference: the :class:`Equilibrium` fields (numpy) and the factorisation."""
     theta0, theta1 = _theta(t.inputs, t.params, t.loads), _theta(u, p, f)
     if not all(np.all(np.isfinite(np.asarray(a))) for a in jax.tree.leaves(theta1)):
-        return _fields(t, t.z, theta1, Status.INVALID_INPUT, 0, np.inf, 0.0, None, opts)
-    r = sparse.continuation(_Path(t, theta0, theta1), t.z, opts)
+        return _fields(t, t.z, theta1, Status.INVALID_INPUT, 0, np.inf, 0.0, None, None)
+    r = sparse.continuation(_Path(t, theta0, theta1), t.origin, opts)
     theta = lerp(theta0, theta1, r.t)
-    return _fields(t, r.z, theta, r.status, r.iterations, r.residual, r.t, r.lu, opts)
+    return _fields(t, r.z, theta, r.status, r.iterations, r.residual, r.t, r.lu, r.stability)
 
 
-def _fields(t: Large, z, theta, status, iterations, residual, load_factor, lu, opts):
+def _fields(t: Large, z, theta, status, iterations, residual, load_factor, lu, stab):
     m = t.layout
     x, out, act, length, force, spring_length, tension = (np.asarray(a) for a in _describe(m.data, z, theta, len(t.structure.members)))
-    eig, stab = -np.inf, False
-    if lu is not None and np.all(np.isfinite(z)):
-        H, A = members.hessian_and_jacobian(t.pattern, *_blocks(m.data, z, theta, theta, 0.0))
-        stab = sparse.stable(H, A)
-        eig = sparse.lowest_eigenvalue(lu, m.n_q, stab)
+    stab = (False, -np.inf) if lu is None else stab or sparse.stability(_Path(t, theta, theta), z, 0.0, lu)
     n_c = len(m.constraints)
     gauge = np.max(np.abs(z[m.n_q + n_c :]), initial=0.0)
     if status == Status.CONVERGED and len(m.gauge):
@@ -198,8 +206,8 @@ def _fields(t: Large, z, theta, status, iterations, residual, load_factor, lu, o
     return dict(
         x=out, q=z[: m.n_q], lam=z[m.n_q : m.n_q + n_c], rho=np.asarray(theta[0]), nodes=x, cable_tension=tension,
         actuator_force=act, spring_length=spring_length, member_length=length, member_force=force,
-        residual=np.float64(residual), iterations=np.int32(iterations), min_reduced_hessian_eig=np.float64(eig),
-        stable=np.bool_(stab), status=np.int32(status), load_factor=np.float64(load_factor),
+        residual=np.float64(residual), iterations=np.int32(iterations), min_reduced_hessian_eig=np.float64(stab[1]),
+        stable=np.bool_(stab[0]), status=np.int32(status), load_factor=np.float64(load_factor),
     )  # fmt: skip
 
 
@@ -239,10 +247,9 @@ def compliance(t: Large, e: Equilibrium, index: np.ndarray, params: StructurePar
     for i in np.flatnonzero(status == Status.CONVERGED):
         theta = _theta(rho[i], StructureParams(*(a[i] for a in P)), f[i])
         z = np.concatenate([q[i], lam[i], _gauge_multipliers(t, q[i], lam[i], theta)])
-        H, A = members.hessian_and_jacobian(t.pattern, *_blocks(m.data, z, theta, theta, 0.0))
         rhs = np.zeros((m.n_z, len(cols)))
         rhs[: m.n_q] = G.T.toarray()
-        out[i] = G @ sparse.factor(sparse.kkt(H, A)).solve(rhs)[: m.n_q]
+        out[i] = G @ sparse.factor(_Path(t, theta, theta).kkt(z, 0.0)).solve(rhs)[: m.n_q]
     return out.reshape(shape + out.shape[1:])
 
 
@@ -269,7 +276,7 @@ def derivative(t: Large, e: Equilibrium, params: StructureParams, loads, dinputs
               zero[1] if dparams is None else StructureParams(*(jnp.asarray(a, dtype=float) for a in dparams)),
               zero[2] if dloads is None else jnp.asarray(dloads, dtype=float))  # fmt: skip
     z = np.concatenate([np.asarray(e.q), np.asarray(e.lam), _gauge_multipliers(t, np.asarray(e.q), np.asarray(e.lam), theta)])
-    H, A = members.hessian_and_jacobian(t.pattern, *_blocks(m.data, z, theta, theta, 0.0))
-    dz = sparse.factor(sparse.kkt(H, A)).solve(-np.asarray(_dF_dtheta(m.data, z, theta, dtheta)))
+    K = _Path(t, theta, theta).kkt(z, 0.0)
+    dz = sparse.factor(K).solve(-np.asarray(_dF_dtheta(m.data, z, theta, dtheta)))
     dx = np.asarray(m.T @ dz[: m.n_q]).reshape(-1, 3)
     return dz[: m.n_q], dz[m.n_q : m.n_q + len(m.constraints)], dx

@@ -10,8 +10,9 @@ member. The iterations run on the host, each of them one call of a compiled resi
 :class:`~tensejax.engine.continuation.Options`, statuses and acceptance tests), without its Broyden start.
 
 A problem is what :func:`continuation` and :func:`relax` ask of a model along a path theta(t), t in [0, 1]
-(:class:`Problem`): the residual F(z; t), its Jacobian's blocks H (n_q, n_q) and A (m, n_q) as sparse matrices,
-dF/dt, and the admissibility rule of the model's multipliers.
+(:class:`Problem`): the residual F(z; t), its Jacobian, the KKT matrix K = [[H, A^T], [A, 0]], as a sparse
+matrix (with shifts of its two diagonal blocks, for the inertia test and the relaxation), dF/dt, and the
+admissibility rule of the model's multipliers.
 """
 
 from __future__ import annotations
@@ -31,16 +32,15 @@ class Problem(Protocol):
 
     def residual(self, z: np.ndarray, t: float) -> np.ndarray: ...
 
-    def matrices(self, z: np.ndarray, t: float) -> tuple[sp.csr_matrix, sp.csr_matrix]: ...
+    def kkt(self, z: np.ndarray, t: float, *, shift_q=0.0, shift_lam=0.0, hessian=1.0) -> sp.csc_matrix:
+        """[[hessian H + shift_q I, A^T], [A, shift_lam I]] at z, t."""
+
+    def scales(self, K: sp.csc_matrix) -> tuple[float, float]:
+        """The largest entries of K's H and A blocks."""
 
     def dF_dt(self, z: np.ndarray, t: float) -> np.ndarray: ...
 
     def admissible(self, z: np.ndarray) -> int: ...
-
-
-def kkt(H, A) -> sp.csc_matrix:
-    """K = [[H, A^T], [A, 0]], the KKT matrix of Eq. 14."""
-    return sp.bmat([[H, A.T], [A, None]], format="csc")
 
 
 def factor(K: sp.spmatrix):
@@ -52,57 +52,62 @@ def factor(K: sp.spmatrix):
 INERTIA_DELTA = 1e-9
 
 
-def stable(H, A) -> bool:
-    """Whether the reduced Hessian Z^T H Z (Z a basis of null(A)) is positive definite (Sec. 4.8, Eqs. 45-47).
-
-    By Sylvester's law of inertia on a symmetric LDL^T of K_delta = [[H, A^T], [A, -delta I]] (SuperLU with
-    diagonal pivots in a symmetric ordering, which is an LDL^T of the permuted matrix: U = D L^T): its
-    negative pivots are the m of the -delta I block's Schur complement and those of H + A^T A / delta, which
-    for a small delta (``INERTIA_DELTA`` relative to A's and H's scales) has the inertia of Z^T H Z on null(A)
-    and is positive on the rest. Stable iff exactly m pivots are negative. Where the symmetric factorisation
-    needs an off-diagonal pivot (a zero pivot met), the smallest eigenvalue decides instead."""
-    m = A.shape[0]
-    h = max(abs(H).max(), np.finfo(float).tiny) if H.nnz else 1.0
-    a = abs(A).max() if A.nnz else 1.0
-    delta = INERTIA_DELTA * a * a / h
-    K = sp.bmat([[H, A.T], [A, -delta * sp.eye(m)]], format="csc")
-    try:
-        lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-    except RuntimeError:  # exactly singular: not positive definite on null(A)
-        return False
-    if np.array_equal(lu.perm_r, lu.perm_c):
-        return int(np.sum(lu.U.diagonal() < 0)) == m
-    return lowest_eigenvalue(factor(kkt(H, A)), H.shape[0]) > 0
+#: the eigenvalue of the reduced Hessian nearest zero, relative to H's scale, above which the inertia count's
+#: verdict stands alone (:func:`stability`): its rounding is some 1e-16 / INERTIA_DELTA of that scale
+TRUSTED = 1e-6
 
 
-def lowest_eigenvalue(lu, n_q: int, positive: bool | None = None) -> float:
-    """The smallest eigenvalue of the reduced Hessian Z^T H Z from the factorisation ``lu`` of the KKT matrix K:
-    the operator S v = (K^-1 [v; 0])_q is Z (Z^T H Z)^-1 Z^T, whose eigenvalues are 1 / mu (and zeros on
-    range(A^T)); shift-invert Lanczos (ARPACK) gives its largest, 1 / mu_min, where the reduced Hessian is
-    positive definite (``positive``; None: not known), and its most negative, whose mu is the negative eigenvalue
-    nearest zero, where it is not."""
-    n_z = lu.shape[0]
+def stability(problem: Problem, z, t, lu=None) -> tuple[bool, float]:
+    """Whether the reduced Hessian Z^T H Z (Z a basis of null(A)) at z, t is positive definite (Sec. 4.8,
+    Eqs. 45-47), and its smallest eigenvalue; ``lu``: the factorisation of the KKT matrix there, if at hand.
+
+    The spectrum: the operator S v = (K^-1 [v; 0])_q is Z (Z^T H Z)^-1 Z^T, eigenvalues 1 / mu and zeros on
+    range(A^T); its eigenvalue of largest magnitude (shift-invert Lanczos, ARPACK) gives mu_0, the eigenvalue
+    nearest zero: the smallest where all are positive, and a proof of instability where negative (as past a
+    fold). The inertia: Sylvester's law on a symmetric LDL^T of K_delta = [[H, A^T], [A, -delta I]] (SuperLU
+    with diagonal pivots in a symmetric ordering, an LDL^T of the permuted matrix: U = D L^T), whose negative
+    pivots are the m of the -delta I block and those of its Schur complement H + A^T A / delta (Finsler), one
+    for each negative mu whose magnitude is above the rounding (:data:`TRUSTED`). Stable where mu_0 > 0 and
+    none is counted; unstable where one is counted and mu_0 is above the rounding; otherwise the most negative
+    eigenvalue of S decides (a negative one beyond 1e-12 of the largest, the rounding of its zeros: unstable)
+    and gives the smallest mu."""
+    K = problem.kkt(z, t)
+    h, a = problem.scales(K)
+    lu = lu or factor(K)
+    n_q, n_z = problem.n_q, K.shape[0]
 
     def apply(v):
         return lu.solve(np.concatenate([v, np.zeros(n_z - n_q)]))[:n_q]
 
-    S = spla.LinearOperator((n_q, n_q), matvec=apply, dtype=float)
-    if n_q <= 2:
-        vals = np.linalg.eigvalsh(np.column_stack([apply(e) for e in np.eye(n_q)]))
-    else:
-        ends = [] if positive is False else ["LA"]
-        ends += [] if positive is True else ["SA"]
-        vals = np.concatenate([spla.eigsh(S, k=1, which=w, tol=1e-12, v0=np.ones(n_q))[0] for w in ends])
-    lo, hi = vals.min(), vals.max()
-    scale = max(abs(lo), abs(hi), np.finfo(float).tiny)
-    if lo < -1e-12 * scale and positive is not True:
-        return float(1.0 / lo)
-    return float(1.0 / hi) if hi > 0 else -np.inf
+    def end(which):
+        if n_q <= 8:  # ARPACK needs more unknowns than its Krylov space
+            vals = np.linalg.eigvalsh(np.column_stack([apply(e) for e in np.eye(n_q)])) if n_q else np.ones(1)
+            return float({"LM": vals[np.argmax(np.abs(vals))], "SA": vals.min()}[which])
+        S = spla.LinearOperator((n_q, n_q), matvec=apply, dtype=float)
+        return float(spla.eigsh(S, k=1, which=which, tol=1e-12, v0=np.ones(n_q), return_eigenvectors=False)[0])
+
+    largest = end("LM")
+    mu_0 = 1.0 / largest if largest else np.inf
+    if mu_0 < 0:
+        return False, mu_0
+    K_delta = problem.kkt(z, t, shift_lam=-INERTIA_DELTA * a * a / h)
+    try:
+        ldl = spla.splu(K_delta, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        extra = int(np.sum(ldl.U.diagonal() < 0)) - (n_z - n_q) if np.array_equal(ldl.perm_r, ldl.perm_c) else None
+    except RuntimeError:  # a zero pivot
+        extra = None
+    if extra == 0:
+        return True, mu_0
+    lo = end("SA")
+    if extra is not None and mu_0 > TRUSTED * h or lo < -1e-12 * abs(largest):
+        return False, 1.0 / lo if lo < 0 else -np.inf
+    return True, mu_0
 
 
 class Reached(NamedTuple):
     """The last accepted equilibrium z at load factor t, why continuation stopped (CONVERGED at t = 1), the Newton
-    iterations, the residual there and the factorisation of its KKT matrix (None where none was accepted)."""
+    iterations, the residual there, the factorisation of its KKT matrix (None where none was accepted) and its
+    :func:`stability` (None where not computed: the paper's criterion)."""
 
     z: np.ndarray
     t: float
@@ -110,13 +115,25 @@ class Reached(NamedTuple):
     iterations: int
     residual: float
     lu: object
+    stability: tuple[bool, float] | None = None
 
 
-def _check(problem: Problem, z, H, A, exact: bool) -> int:
+class Start(NamedTuple):
+    """An accepted equilibrium at t = 0 to continue from: z, its residual, its KKT factorisation and stability."""
+
+    z: np.ndarray
+    residual: float
+    lu: object
+    stability: tuple[bool, float] | None
+
+
+def _check(problem: Problem, z, t, lu, exact: bool):
+    """The status of an equilibrium (admissible, and stable under the exact criterion) and its stability."""
     status = problem.admissible(z)
-    if exact and status == Status.CONVERGED and not stable(H, A):
-        return Status.UNSTABLE
-    return status
+    if not exact or status != Status.CONVERGED:
+        return status, None
+    stab = stability(problem, z, t, lu)
+    return (Status.CONVERGED if stab[0] else Status.UNSTABLE), stab
 
 
 def _corrected(problem: Problem, z, t, opts: Options, steps: int):
@@ -130,36 +147,42 @@ def _corrected(problem: Problem, z, t, opts: Options, steps: int):
             return z, r, k, None
         if k == steps or not np.isfinite(r) or (k >= 3 and r > r_prev):
             return z, r, k, Status.NONFINITE if not np.isfinite(r) else Status.FOLD
-        dz = factor(kkt(*problem.matrices(z, t))).solve(-F)
+        dz = factor(problem.kkt(z, t)).solve(-F)
         z = z + dz * min(1.0, float(opts.max_step) / max(float(np.max(np.abs(dz))), np.finfo(float).tiny))
         r_prev = r
     raise AssertionError("unreachable")
 
 
-def _accepted(problem: Problem, z, t, opts: Options):
-    """At a converged z: the factorisation there, the tangent dz/dt and z polished by one free Newton step."""
-    H, A = problem.matrices(z, t)
-    lu = factor(kkt(H, A))
-    sol = lu.solve(-np.stack([problem.residual(z, t), problem.dF_dt(z, t)], axis=1))
-    polish = sol[:, 0] if np.max(np.abs(sol[:, 0])) < 1e-8 else 0.0
-    return z + polish, sol[:, 1], lu, H, A
+def _accepted(problem: Problem, z, t):
+    """At a converged z: z polished by one Newton step where it is small (quadratic convergence), and the
+    factorisation of the KKT matrix there."""
+    lu = factor(problem.kkt(z, t))
+    dz = lu.solve(-problem.residual(z, t))
+    return (z + dz if np.max(np.abs(dz)) < 1e-8 else z), lu
 
 
-def continuation(problem: Problem, z0: np.ndarray, opts: Options) -> Reached:
-    """Follow the equilibrium from t = 0 (z0 one) to t = 1 (:mod:`tensejax.engine.continuation`'s decisions):
-    the tangent predictor, Newton's corrector; an increment is accepted when converged, near its predictor
-    (``max_correction``, else JUMP) and admissible (stable under the exact criterion); it doubles after an
-    acceptance (unless it follows a halving) and halves after a failure, down to ``min_increment``, where the
-    last failure's reason is the status; ``max_trips`` caps the Newton iterations and decisions."""
-    exact = exact_criterion(opts.criterion)
+def start(problem: Problem, z0: np.ndarray, opts: Options) -> Reached | Start:
+    """The equilibrium at t = 0 from z0 (Newton to the tolerance), accepted (a :class:`Start`) or why not (a
+    :class:`Reached` at t = 0)."""
     z, r, it, why = _corrected(problem, np.asarray(z0, dtype=float), 0.0, opts, int(opts.increment_steps))
     if why is not None:
         return Reached(z, 0.0, Status.MAX_STEPS if why == Status.FOLD else why, it, r, None)
-    z, zdot, lu, H, A = _accepted(problem, z, 0.0, opts)
-    status = _check(problem, z, H, A, exact)
-    if status != Status.CONVERGED:
-        return Reached(z, 0.0, status, it, r, lu)
-    t_acc, dt, retry, trips = 0.0, 1.0, False, it
+    z, lu = _accepted(problem, z, 0.0)
+    status, stab = _check(problem, z, 0.0, lu, exact_criterion(opts.criterion))
+    return Start(z, r, lu, stab) if status == Status.CONVERGED else Reached(z, 0.0, status, it, r, lu, stab)
+
+
+def continuation(problem: Problem, origin: Start, opts: Options) -> Reached:
+    """Follow the equilibrium from the accepted ``origin`` at t = 0 (:func:`start`) to t = 1, with
+    :mod:`tensejax.engine.continuation`'s decisions: the tangent predictor, Newton's corrector; an increment is
+    accepted when converged, near its predictor (``max_correction``, else JUMP) and admissible (stable under the
+    exact criterion); it doubles after an acceptance (unless it follows a halving) and halves after a failure,
+    down to ``min_increment``, where the last failure's reason is the status; ``max_trips`` caps the Newton
+    iterations and decisions."""
+    exact = exact_criterion(opts.criterion)
+    z, r, lu, stab = origin
+    zdot = lu.solve(-problem.dF_dt(z, 0.0))
+    t_acc, dt, retry, trips, it = 0.0, 1.0, False, 0, 0
     while trips < opts.max_trips:
         t = 1.0 if dt >= 1.0 - t_acc else t_acc + dt
         pred = z + (t - t_acc) * zdot
@@ -168,21 +191,22 @@ def continuation(problem: Problem, z0: np.ndarray, opts: Options) -> Reached:
         if why is None and np.max(np.abs(zc[: problem.n_q] - pred[: problem.n_q])) > opts.max_correction:
             why = Status.JUMP
         if why is None:
-            zc, zdot_c, lu_c, H, A = _accepted(problem, zc, t, opts)
-            why = _check(problem, zc, H, A, exact)
+            zc, lu_c = _accepted(problem, zc, t)
+            why, stab_c = _check(problem, zc, t, lu_c, exact)
             why = None if why == Status.CONVERGED else why
         if why is None:
-            z, zdot, lu, t_acc, r = zc, zdot_c, lu_c, t, rc
+            z, lu, stab, t_acc, r = zc, lu_c, stab_c, t, rc
             if t_acc >= 1.0:
-                return Reached(z, 1.0, Status.CONVERGED, it, r, lu)
+                return Reached(z, 1.0, Status.CONVERGED, it, r, lu, stab)
+            zdot = lu.solve(-problem.dF_dt(z, t))
             dt = dt if retry else 2.0 * dt
             retry = False
         else:
             if 0.5 * dt < opts.min_increment:
-                return Reached(z, t_acc, why, it, r, lu)
+                return Reached(z, t_acc, why, it, r, lu, stab)
             dt, retry = 0.5 * dt, True
         dt = min(dt, 1.0 - t_acc)
-    return Reached(z, t_acc, Status.MAX_TRIPS, it, r, lu)
+    return Reached(z, t_acc, Status.MAX_TRIPS, it, r, lu, stab)
 
 
 class Relaxable(Problem, Protocol):
@@ -223,8 +247,7 @@ def relax(problem: Relaxable, q0: np.ndarray, *, ell: float, k: float, opts: Opt
                 mu *= 10.0
             violation, steps = violation_now, 0
             continue
-        H, A = problem.matrices(z_aug, 0.0)
-        M = sp.bmat([[H + tau * sp.eye(n), A.T], [A, -sp.eye(m) / mu]], format="csc")
+        M = problem.kkt(z_aug, 0.0, shift_q=tau, shift_lam=-1.0 / mu)
         dq = factor(M).solve(np.concatenate([-g, np.zeros(m)]))[:n]
         trial = q + dq
         better = aug(trial, lam, mu)[0]
@@ -234,7 +257,7 @@ def relax(problem: Relaxable, q0: np.ndarray, *, ell: float, k: float, opts: Opt
             tau *= 4.0
         steps += 1
     # least-squares multipliers at the positions reached: [[I, A^T], [A, 0]] [r; lambda] = [-dU/dq; 0]
-    g = problem.residual(np.concatenate([q, np.zeros(m)]), 0.0)[:n]
-    _, A = problem.matrices(np.concatenate([q, np.zeros(m)]), 0.0)
-    lam = factor(kkt(sp.eye(n), A)).solve(np.concatenate([-g, np.zeros(m)]))[n:]
+    z = np.concatenate([q, np.zeros(m)])
+    g = problem.residual(z, 0.0)[:n]
+    lam = factor(problem.kkt(z, 0.0, shift_q=1.0, hessian=0.0)).solve(np.concatenate([-g, np.zeros(m)]))[n:]
     return np.concatenate([q, lam]), trips

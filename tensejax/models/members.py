@@ -208,51 +208,84 @@ def admissible(d: Members, lam) -> jax.Array:
 
 
 def _block_pattern(i: np.ndarray, j: np.ndarray):
-    """COO rows and columns (M, 4, 3, 3) of the blocks [[K, -K], [-K, K]] of members (i, j) in x, in the order
+    """x-space rows and columns (M, 4, 3, 3) of the blocks [[K, -K], [-K, K]] of members (i, j), in the order
     (i i, j j, i j, j i)."""
     a = 3 * i[:, None] + np.arange(3)
     b = 3 * j[:, None] + np.arange(3)
     rows = np.stack([a, b, a, b], axis=1)[:, :, :, None]
     cols = np.stack([a, b, b, a], axis=1)[:, :, None, :]
-    return np.broadcast_to(rows, rows.shape[:3] + (3,)).ravel(), np.broadcast_to(cols, cols.shape[:2] + (3, 3)).ravel()
+    shape = rows.shape[:3] + (3,)
+    return np.broadcast_to(rows, shape).ravel(), np.broadcast_to(cols, shape).ravel()
+
+
+def _t_rows(T: sp.csr_matrix, x: np.ndarray):
+    """T's entries in the rows x: (k, a, w) with T[x[k], a] = w, every entry of each row."""
+    counts = np.diff(T.indptr)[x]
+    k = np.repeat(np.arange(len(x)), counts)
+    pos = np.repeat(T.indptr[x], counts) + np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    return k, T.indices[pos], T.data[pos]
+
+
+def _to_q(T: sp.csr_matrix, rows, cols):
+    """The entries of T^T M T from x-space entries (rows, cols) of M: (entry, a, b, weight), M_q[a, b] += weight
+    M_x[rows[entry], cols[entry]]."""
+    k1, a, w1 = _t_rows(T, rows)
+    k2, b, w2 = _t_rows(T, cols[k1])
+    return k1[k2], a[k2], b, w1[k2] * w2
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Pattern:
-    """The fixed sparsity of a structure's KKT matrix: the COO positions of its member blocks in x, and T."""
+    """The fixed sparsity of a structure's KKT matrix K = [[H, A^T], [A, 0]] (n_z, n_z), computed once: where
+    each member block's entries and each constraint gradient's land among K's nonzeros (CSC order, the whole
+    diagonal included so that shifts cost nothing), with their weights from T."""
 
-    rows: np.ndarray
-    cols: np.ndarray
-    con_rows: np.ndarray
-    con_cols: np.ndarray
-    T: sp.csr_matrix
-    gauge: sp.csr_matrix
-    n_x: int
+    n_q: int
+    n_z: int
+    indices: np.ndarray
+    indptr: np.ndarray
+    slots: np.ndarray  # CSC position of each entry below, in order: H, A, A^T, gauge, gauge^T, diagonal
+    h_entry: np.ndarray  # which member-block value (flattened (M, 4, 3, 3)) each H entry takes
+    h_weight: np.ndarray
+    a_entry: np.ndarray  # which constraint-gradient value (flattened (C, 2, 3)) each A entry takes
+    a_weight: np.ndarray
+    gauge: np.ndarray  # the gauge's values
+    in_h: np.ndarray  # CSC positions in the H block (the scales of :func:`tensejax.engine.sparse.stable`)
+    in_a: np.ndarray
 
 
 def pattern(m: Sparse) -> Pattern:
     d = jax.tree.map(np.asarray, m.data)
-    i = np.concatenate([d.spring_i, d.con_i])
-    j = np.concatenate([d.spring_j, d.con_j])
-    rows, cols = _block_pattern(i, j)
-    c = np.arange(len(d.con_i))
-    con_rows = np.repeat(c, 6)
-    con_cols = np.concatenate([3 * d.con_j[:, None] + np.arange(3), 3 * d.con_i[:, None] + np.arange(3)], axis=1)
-    return Pattern(rows, cols, con_rows, con_cols.ravel(), m.T, sp.csr_matrix(m.gauge), 3 * len(d.positions))
+    n_q, n_c, n_z = m.n_q, len(d.con_i), m.n_z
+    rows, cols = _block_pattern(np.concatenate([d.spring_i, d.con_i]), np.concatenate([d.spring_j, d.con_j]))
+    h_entry, ha, hb, h_weight = _to_q(m.T, rows, cols)
+    x_cols = np.concatenate([3 * d.con_j[:, None] + np.arange(3), 3 * d.con_i[:, None] + np.arange(3)], axis=1).ravel()
+    a_entry, aq, a_weight = _t_rows(m.T, x_cols)  # A_q = A_x T
+    a_row = n_q + np.repeat(np.arange(n_c), 6)[a_entry]
+    g_rows, g_cols = np.nonzero(m.gauge)
+    g_rows = n_q + n_c + g_rows
+    diag = np.arange(n_z)
+    r = np.concatenate([ha, a_row, aq, g_rows, g_cols, diag])
+    c = np.concatenate([hb, aq, a_row, g_cols, g_rows, diag])
+    keys, slots = np.unique(c.astype(np.int64) * n_z + r, return_inverse=True)
+    indptr = np.searchsorted(keys // n_z, np.arange(n_z + 1))
+    block = np.repeat(np.arange(6), [len(ha), len(aq), len(aq), len(g_rows), len(g_rows), n_z])
+    return Pattern(
+        n_q=n_q, n_z=n_z, indices=(keys % n_z).astype(np.int32), indptr=indptr.astype(np.int32), slots=slots,
+        h_entry=h_entry, h_weight=h_weight, a_entry=a_entry, a_weight=a_weight,
+        gauge=m.gauge[np.nonzero(m.gauge)], in_h=np.unique(slots[block == 0]), in_a=np.unique(slots[block == 1]),
+    )  # fmt: skip
 
 
-def hessian_and_jacobian(pat: Pattern, spring_blocks, con_scale, con_grad):
-    """H = T^T H_x T (n_q, n_q) and A = d phi / dq (C + r, n_q) as sparse matrices from :func:`blocks`."""
+def kkt_matrix(pat: Pattern, spring_blocks, con_scale, con_grad, *, shift_q=0.0, shift_lam=0.0, hessian=1.0):
+    """K = [[hessian H + shift_q I, A^T], [A, shift_lam I]] (Eq. 14's Jacobian with shifted diagonals), sparse
+    (CSC), from :func:`blocks`: H = T^T H_x T, A = d phi / dq (the gauge's rows last)."""
     K = np.concatenate([np.asarray(spring_blocks), np.asarray(con_scale)[:, None, None] * np.eye(3)])
-    vals = (K[:, None] * np.array([1.0, 1.0, -1.0, -1.0])[None, :, None, None]).ravel()
-    Hx = sp.csr_matrix((vals, (pat.rows, pat.cols)), shape=(pat.n_x, pat.n_x))
+    hx = (K[:, None] * np.array([1.0, 1.0, -1.0, -1.0])[None, :, None, None]).ravel()
     g = np.asarray(con_grad)
-    Ax = sp.csr_matrix((np.concatenate([g, -g], axis=1).ravel(), (pat.con_rows, pat.con_cols)),
-                       shape=(len(g), pat.n_x))  # fmt: skip
-    H = (pat.T.T @ Hx @ pat.T).tocsr()
-    return H, sp.vstack([Ax @ pat.T, pat.gauge]).tocsr()
-
-
-def kkt_matrix(H, A) -> sp.csc_matrix:
-    """K = [[H, A^T], [A, 0]] (Eq. 14's Jacobian), sparse."""
-    return sp.bmat([[H, A.T], [A, None]], format="csc")
+    ax = np.concatenate([g, -g], axis=1).ravel()
+    a = pat.a_weight * ax[pat.a_entry]
+    diag = np.concatenate([np.full(pat.n_q, float(shift_q)), np.full(pat.n_z - pat.n_q, float(shift_lam))])
+    vals = np.concatenate([hessian * pat.h_weight * hx[pat.h_entry], a, a, pat.gauge, pat.gauge, diag])
+    data = np.bincount(pat.slots, weights=vals, minlength=len(pat.indices))
+    return sp.csc_matrix((data, pat.indices, pat.indptr), shape=(pat.n_z, pat.n_z))

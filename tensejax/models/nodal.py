@@ -115,7 +115,7 @@ def rigid_motions(s: Structure) -> tuple[np.ndarray, np.ndarray]:
     T, V = node_map(s), rigid_fields(s.positions, s.positions.mean(axis=0))
     scale = max(1.0, float(np.max(np.abs(V))))
     # combinations a of the six fields with V a in the range of T (orthonormal columns): (I - T T^T) V a = 0
-    _, sv, Wt = np.linalg.svd(V - T @ (T.T @ V))
+    _, sv, Wt = np.linalg.svd(V - T @ (T.T @ V), full_matrices=False)
     a = Wt[np.sum(sv > 1e-9 * scale) :].T
     U, sv, Wt = np.linalg.svd(T.T @ (V @ a), full_matrices=False)
     keep = sv > 1e-9 * scale
