@@ -20,6 +20,8 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from ..engine import sparse
 from ..engine.continuation import Options
@@ -149,7 +151,9 @@ class _Path:
 def _scales_of(pat: members.Pattern, K) -> tuple[float, float]:
     """The largest entries of the H and A blocks of K."""
     tiny = np.finfo(float).tiny
-    return max(np.max(np.abs(K.data[pat.in_h]), initial=0.0), tiny), max(np.max(np.abs(K.data[pat.in_a]), initial=0.0), tiny)
+    return max(np.max(np.abs(K.data[pat.in_h]), initial=0.0), tiny), max(
+        np.max(np.abs(K.data[pat.in_a]), initial=0.0), tiny
+    )
 
 
 def _theta(u, p, f):
@@ -194,7 +198,9 @@ def _point(t: Large, u, p, f, opts: Options):
 
 def _fields(t: Large, z, theta, status, iterations, residual, load_factor, lu, stab):
     m = t.layout
-    x, out, act, length, force, spring_length, tension = (np.asarray(a) for a in _describe(m.data, z, theta, len(t.structure.members)))
+    x, out, act, length, force, spring_length, tension = (
+        np.asarray(a) for a in _describe(m.data, z, theta, len(t.structure.members))
+    )
     stab = (False, -np.inf) if lu is None else stab or sparse.stability(_Path(t, theta, theta), z, 0.0, lu)
     n_c = len(m.constraints)
     gauge = np.max(np.abs(z[m.n_q + n_c :]), initial=0.0)
@@ -275,8 +281,61 @@ def derivative(t: Large, e: Equilibrium, params: StructureParams, loads, dinputs
     dtheta = (zero[0] if dinputs is None else jnp.asarray(dinputs, dtype=float),
               zero[1] if dparams is None else StructureParams(*(jnp.asarray(a, dtype=float) for a in dparams)),
               zero[2] if dloads is None else jnp.asarray(dloads, dtype=float))  # fmt: skip
-    z = np.concatenate([np.asarray(e.q), np.asarray(e.lam), _gauge_multipliers(t, np.asarray(e.q), np.asarray(e.lam), theta)])
+    z = np.concatenate(
+        [np.asarray(e.q), np.asarray(e.lam), _gauge_multipliers(t, np.asarray(e.q), np.asarray(e.lam), theta)]
+    )
     K = _Path(t, theta, theta).kkt(z, 0.0)
     dz = sparse.factor(K).solve(-np.asarray(_dF_dtheta(m.data, z, theta, dtheta)))
     dx = np.asarray(m.T @ dz[: m.n_q]).reshape(-1, 3)
     return dz[: m.n_q], dz[m.n_q : m.n_q + len(m.constraints)], dx
+
+
+def mass_matrix(t: Large, mass, rods) -> sp.csr_matrix:
+    """The mass matrix in q (n_q, n_q), sparse: node masses ``mass`` (N,) and members as uniform thin rods of
+    masses ``rods`` (M,) (the blocks m/3 I, m/6 I of :func:`tensejax.models.nodal.mass_matrix`): T^T M_x T."""
+    s = t.structure
+    i = np.array([m.i for m in s.members], dtype=int)
+    j = np.array([m.j for m in s.members], dtype=int)
+    n = len(s.node_names)
+    W = sp.coo_matrix((np.concatenate([rods / 3, rods / 3, rods / 6, rods / 6]),
+                       (np.concatenate([i, j, i, j]), np.concatenate([i, j, j, i]))), shape=(n, n))  # fmt: skip
+    W = W + sp.diags(np.asarray(mass, dtype=float))
+    return (t.layout.T.T @ sp.kron(W, sp.eye(3)) @ t.layout.T).tocsc()
+
+
+def modes(t: Large, e: Equilibrium, params: StructureParams, loads, rods: np.ndarray, count: int):
+    """The ``count`` lowest natural modes about each equilibrium of ``e`` (:func:`solve`): Z^T H Z y = omega^2
+    Z^T M Z y on the tangent space of the bars and cables, by Lanczos on the pencil (M S M, M) with S =
+    Z (Z^T H Z)^-1 Z^T applied by the KKT factorisation (:func:`tensejax.engine.sparse.stability`): its largest
+    eigenvalues are 1 / omega^2, the lowest frequencies. Returns omega^2 (..., count) ascending, the mode shapes
+    (..., count, n_q) of unit modal mass and whether M is positive definite on q (...)."""
+    m = t.layout
+    shape = e.status.shape
+    n = math.prod(shape)
+    count = min(count, m.n_q - len(m.constraints) - len(m.gauge))
+    w2, shapes = np.full((n, count), np.nan), np.full((n, count, m.n_q), np.nan)
+    massive = np.ones(n, dtype=bool)
+    flat = lambda a: np.asarray(a).reshape((n,) + np.shape(a)[len(shape) :])  # noqa: E731
+    q, lam, rho, f = flat(e.q), flat(e.lam), flat(e.rho), flat(loads)
+    P = StructureParams(*(flat(np.broadcast_to(a, shape + np.shape(b))) for a, b in zip(params, t.params, strict=True)))
+    status = np.asarray(e.status).reshape(n)
+    for i in np.flatnonzero(status == Status.CONVERGED):
+        p = StructureParams(*(a[i] for a in P))
+        theta = _theta(rho[i], p, f[i])
+        M = mass_matrix(t, members.resolve(m.data, theta[0], theta[1]).mass, rods)
+        if np.any(M.diagonal() <= 0):
+            massive[i] = False
+            continue
+        z = np.concatenate([q[i], lam[i], _gauge_multipliers(t, q[i], lam[i], theta)])
+        theta_k, V = _lowest(sparse.factor(_Path(t, theta, theta).kkt(z, 0.0)), M, m.n_q, count)
+        order = np.argsort(-theta_k)
+        w2[i], shapes[i] = 1.0 / theta_k[order], V[:, order].T
+    return w2.reshape(shape + (count,)), shapes.reshape(shape + shapes.shape[1:]), massive.reshape(shape)
+
+
+def _lowest(lu, M, n_q: int, count: int):
+    """The ``count`` largest eigenvalues 1 / omega^2 of the pencil (M S M, M), S v = (K^-1 [v; 0])_q, and their
+    M-orthonormal vectors (Lanczos, ARPACK)."""
+    pad = np.zeros(lu.shape[0] - n_q)
+    op = spla.LinearOperator((n_q, n_q), matvec=lambda v: M @ lu.solve(np.concatenate([M @ v, pad]))[:n_q], dtype=float)
+    return spla.eigsh(op, k=count, M=M, which="LA", tol=1e-12, v0=np.ones(n_q))

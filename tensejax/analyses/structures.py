@@ -15,7 +15,7 @@ from ..engine.linalg import eigh
 from ..engine.model import Model
 from ..engine.solution import Status
 from ..models import nodal
-from . import loads, tensegrity, vibrations
+from . import large, loads, tensegrity, vibrations
 from .tensegrity import Tensegrity
 
 
@@ -104,7 +104,14 @@ def _free_modes(model, centre, combos, rows, q, lam, u, p, f, rods):
 
 
 def modes(
-    t: Tensegrity, inputs=None, *, params=None, loads=None, rod_masses=None, criterion: str | None = None
+    t: Tensegrity,
+    inputs=None,
+    *,
+    params=None,
+    loads=None,
+    rod_masses=None,
+    criterion: str | None = None,
+    count: int | None = None,
 ) -> vibrations.Modes:
     """Small vibrations of a structure about its equilibria at ``inputs`` (as :func:`solve`): natural
     frequencies and mode shapes (in q) from Z^T H Z v = omega^2 Z^T M Z v on the tangent space of the
@@ -113,12 +120,15 @@ def modes(
     the tangent space (every moving node carries mass or is carried by a massive rod): elsewhere the
     frequencies are NaN and the status INVALID_INPUT. A structure that may move rigidly
     (:func:`tensejax.models.nodal.rigid_motions`; six motions when free-standing) has those first, with
-    omega = 0 and ``rigid`` true; its elastic modes are those of the free structure (M-orthogonal to them)."""
+    omega = 0 and ``rigid`` true; its elastic modes are those of the free structure (M-orthogonal to them).
+    ``count``: the lowest ``count`` modes only (default: all; on the sparse solver, :mod:`tensejax.analyses.large`,
+    :data:`SPARSE_MODES`, by Lanczos, for a structure held by its supports)."""
+    if count is not None and not (isinstance(count, (int, np.integer)) and count >= 1):
+        raise ValueError(f"count must be a whole number >= 1, got {count!r}")
+    if isinstance(t, large.Large):
+        return _large_modes(t, inputs, params, loads, rod_masses, criterion, count or SPARSE_MODES)
     rods = np.zeros(t.bucket.members)
-    for name, m in (rod_masses or {}).items():
-        if not (np.isfinite(m) and m >= 0):
-            raise ValueError(f"rod mass of member {name!r} must be a finite mass >= 0, got {m}")
-        rods[t.structure.member(name)] = m
+    rods[: len(t.structure.members)] = _rod_masses(t, rod_masses)
     eq = tensegrity.solve(t, inputs, params=params, loads=loads, criterion=criterion)
     e = eq.equilibrium
     u, p, f, shape = tensegrity.broadcast(t, e.rho, params, tensegrity.node_loads(t, loads))
@@ -134,10 +144,39 @@ def modes(
     else:
         w2, shapes = map_points(Point(_modes), args, shape, chunk, shared=(t.model,))
     k = lay.n_q - len(lay.constraints)  # the structure's own modes come first (its rigid motions before them)
+    k = min(k, count or k)
     w2, shapes = w2[..., :k], shapes[..., :k, lay.coordinates]
     rigid = np.arange(k) < r
+    return _modes_result(e, w2, shapes, jnp.all(jnp.isfinite(w2), axis=-1), rigid)
+
+
+#: the modes the sparse solver computes when ``count`` is not given
+SPARSE_MODES = 6
+
+
+def _rod_masses(t, rod_masses) -> np.ndarray:
+    rods = np.zeros(len(t.structure.members))
+    for name, m in (rod_masses or {}).items():
+        if not (np.isfinite(m) and m >= 0):
+            raise ValueError(f"rod mass of member {name!r} must be a finite mass >= 0, got {m}")
+        rods[t.structure.member(name)] = m
+    return rods
+
+
+def _large_modes(t, inputs, params, loads, rod_masses, criterion, count):
+    if len(t.layout.gauge):
+        tensegrity.dense_only(t, "modes of a structure free to move rigidly")
+    rods = _rod_masses(t, rod_masses)
+    e = tensegrity.solve(t, inputs, params=params, loads=loads, criterion=criterion)
+    _, p, f, _ = tensegrity.broadcast(t, e.rho, params, tensegrity.node_loads(t, loads))
+    w2, shapes, massive = large.modes(t, e, p, f, rods, count)
+    return _modes_result(e, jnp.asarray(w2), jnp.asarray(shapes), jnp.asarray(massive), np.zeros(w2.shape[-1], bool))
+
+
+def _modes_result(e, w2, shapes, massive, rigid) -> vibrations.Modes:
+    """Modes from omega^2 and shapes: NaN where the equilibrium failed or M is not positive definite (INVALID_INPUT),
+    UNSTABLE where an elastic omega^2 is not positive."""
     ok = e.status == Status.CONVERGED
-    massive = jnp.all(jnp.isfinite(w2), axis=-1)
     stable = ok & massive & jnp.all((w2 > 0) | rigid, axis=-1)
     omega = jnp.where(stable[..., None], jnp.sqrt(jnp.where(stable[..., None], w2, 1.0)), jnp.nan)
     status = jnp.where(ok & ~massive, Status.INVALID_INPUT, jnp.where(ok & ~stable, Status.UNSTABLE, e.status))

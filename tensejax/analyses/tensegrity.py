@@ -351,6 +351,15 @@ def _result(t: Tensegrity, e: Equilibrium) -> Equilibrium:
     return lay.unpad(e)
 
 
+def dense_only(t, what: str) -> None:
+    """Refuse (ValueError, one line) an analysis that the sparse path (:mod:`tensejax.analyses.large`) does not have."""
+    if isinstance(t, large.Large):
+        raise ValueError(
+            f"{what} is not available on the sparse solver (structure {t.structure.name!r}); prepare it with "
+            "solver='dense' if it fits in memory"
+        )
+
+
 def require_reference(t: Tensegrity) -> None:
     """Refuse (ValueError) to analyse a structure whose reference equilibrium was not found."""
     if t.status != Status.CONVERGED:
@@ -386,7 +395,7 @@ def solve(
     opts = solver_options(options, criterion=criterion, tol=tol)
     if isinstance(t, large.Large):
         if start is not None:
-            raise ValueError("start= is not available for a structure on the sparse solver (solver='sparse')")
+            dense_only(t, "solve(start=...)")
         return finish(large.solve(t, u, params, loads, opts), throw)
     if isinstance(start, Equilibrium):
         args = (u, t.layout.pad_params(params), t.layout.pad_loads(loads), *_given_start(t, start, shape))
@@ -411,6 +420,7 @@ def track(
     (..., T), step by step as :func:`tensejax.track`: each point from the last, the first by :func:`solve` or from
     ``start`` (an equilibrium under the same params and loads); the path is not followed past a point that fails.
     One compiled program for the whole path; differentiable like :func:`solve`."""
+    dense_only(t, "track")
     require_reference(t)
     u = inputs_of(t, path)
     if u.ndim < 2 or u.shape[-2] == 0:
@@ -450,6 +460,7 @@ def inverse(
     """Inverse statics (Sec. 3.2, Eq. 16): the inputs and equilibria that put the output point at
     ``x`` (..., 3), by continuation of the output along the straight path from the reference. Needs
     as many inputs as output coordinates (3)."""
+    dense_only(t, "inverse statics")
     require_reference(t)
     if not t.structure.output:
         raise ValueError(f"inverse statics needs an output: structure {t.structure.name!r} names no 'output' node")
@@ -562,6 +573,7 @@ def from_drawings(t: Tensegrity, positions, *, options: Options | None = None) -
     (..., N, 3) are projected onto each node's support (a fixed node stays, a line or plane node moves
     along it) and relaxed (:func:`tensejax.engine.relax.relax`) at the described inputs, parameters and
     loads. Where no equilibrium is near, the status says so."""
+    dense_only(t, "from_drawings")
     s = t.structure
     x = jnp.asarray(positions, dtype=float)
     if x.shape[-2:] != s.positions.shape:

@@ -147,7 +147,10 @@ def _corrected(problem: Problem, z, t, opts: Options, steps: int):
             return z, r, k, None
         if k == steps or not np.isfinite(r) or (k >= 3 and r > r_prev):
             return z, r, k, Status.NONFINITE if not np.isfinite(r) else Status.FOLD
-        dz = factor(problem.kkt(z, t)).solve(-F)
+        try:
+            dz = factor(problem.kkt(z, t)).solve(-F)
+        except RuntimeError:  # K exactly singular: no Newton step (a mechanism, e.g. once cables slacken)
+            return z, r, k, Status.FOLD
         z = z + dz * min(1.0, float(opts.max_step) / max(float(np.max(np.abs(dz))), np.finfo(float).tiny))
         r_prev = r
     raise AssertionError("unreachable")
@@ -191,9 +194,12 @@ def continuation(problem: Problem, origin: Start, opts: Options) -> Reached:
         if why is None and np.max(np.abs(zc[: problem.n_q] - pred[: problem.n_q])) > opts.max_correction:
             why = Status.JUMP
         if why is None:
-            zc, lu_c = _accepted(problem, zc, t)
-            why, stab_c = _check(problem, zc, t, lu_c, exact)
-            why = None if why == Status.CONVERGED else why
+            try:
+                zc, lu_c = _accepted(problem, zc, t)
+                why, stab_c = _check(problem, zc, t, lu_c, exact)
+                why = None if why == Status.CONVERGED else why
+            except RuntimeError:  # K exactly singular at a converged point: not a strict minimum
+                why = Status.UNSTABLE
         if why is None:
             z, lu, stab, t_acc, r = zc, lu_c, stab_c, t, rc
             if t_acc >= 1.0:

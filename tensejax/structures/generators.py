@@ -86,7 +86,8 @@ def dome(sectors: int = 6, rings: int = 2, *, radius: float = 1.0, rise: float =
 
 
 def tower(stages: int = 3, bars: int = 3, *, radius: float = 1.0, height: float = 1.0, stiffness: float = 1.0,
-          rest_length: float = 0.8, bar_length: float | None = None, twist: float | None = None) -> Structure:  # fmt: skip
+          rest_length: float = 0.8, bar_length: float | None = None,
+          twist: float | None = None) -> Structure:  # fmt: skip
     """A tower of ``stages`` prisms of ``bars`` struts: rings ``R{k}_{i}`` (k = 0 .. stages) of ``bars`` nodes
     on circles of ``radius``, ``height`` apart, each drawn turned by ``twist`` degrees from the one below; in
     stage k a bar from ring k node i to ring k + 1 node i, a spring from ring k node i + 1 to ring k + 1 node i
