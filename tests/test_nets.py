@@ -3,8 +3,8 @@ boundary fixed, springs of rest length 0 between grid neighbours and a load on e
 equilibrium is linear in the loads (a spring of stiffness k is a force density k): NumPy's solve of the
 graph Laplacian is the exact answer. Each net runs in a fresh interpreter whose peak memory (``VmHWM``, the
 high-water mark of its own memory: ``ru_maxrss`` keeps the forking parent's across ``exec``) must stay
-within a bound: one structure's solve holds O(n^2) memory for its n unknowns, one copy, not a chunk of
-copies of one point."""
+within a bound: one structure's dense solve holds O(n^2) memory for its n unknowns, one copy, not a chunk of
+copies of one point (the 16 x 16 net is above ``large.SPARSE_ABOVE`` and takes the sparse solver)."""
 
 import json
 import subprocess
@@ -25,8 +25,7 @@ SOLVE = textwrap.dedent(
     for m in json.loads(sys.argv[1]):
         t = tensegrity.prepare(structure.net(m, m))
         e = tensegrity.solve(t)
-        out[m] = {"status": int(e.status), "reference": int(t.status), "nodes": np.asarray(e.nodes).tolist(),
-                  "unknowns": t.model.n_q + t.model.n_constraints}
+        out[m] = {"status": int(e.status), "reference": int(t.status), "nodes": np.asarray(e.nodes).tolist()}
     peak = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM:"))
     out["peak_mib"] = peak / 1024
     print(json.dumps(out))

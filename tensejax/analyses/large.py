@@ -53,6 +53,7 @@ class Large:
     residual: float
     options: Options
     origin: sparse.Start | None  # the reference as continuation's start (None where it was not found)
+    ordering: str  # SuperLU's settings (:func:`tensejax.engine.sparse.ordering_of`)
 
     @property
     def z_ref(self) -> jax.Array:
@@ -124,7 +125,7 @@ class _Path:
 
     def __init__(self, t: Large, theta0, theta1):
         self.t, self.theta0, self.theta1 = t, theta0, theta1
-        self.d, self.n_q = t.layout.data, t.layout.n_q
+        self.d, self.n_q, self.ordering = t.layout.data, t.layout.n_q, t.ordering
 
     def residual(self, z, s):
         return np.asarray(_residual(self.d, z, self.theta0, self.theta1, s))
@@ -175,11 +176,12 @@ def _prepared(text: str, opts: Options) -> Large:
     m = members.build(s)
     u, p, f = members.reference(s)
     refuse_unbalanced(m, f, p)
-    t = Large(s, m, members.pattern(m), p, f, u, np.zeros(m.n_z), Status.MAX_STEPS, np.inf, opts, None)
+    t = Large(s, m, members.pattern(m), p, f, u, np.zeros(m.n_z), Status.MAX_STEPS, np.inf, opts, None, "colamd")
     theta = _theta(u, p, f)
-    path = _Path(t, theta, theta)
     ell, k = _scales(s)
-    z0, _ = sparse.relax(path, np.zeros(m.n_q), ell=ell, k=k, opts=opts._replace(criterion="exact"))
+    z0, _ = sparse.relax(_Path(t, theta, theta), np.zeros(m.n_q), ell=ell, k=k, opts=opts._replace(criterion="exact"))
+    t = dataclasses.replace(t, ordering=sparse.ordering_of(_Path(t, theta, theta).kkt(z0, 0.0)))
+    path = _Path(t, theta, theta)
     r = sparse.start(path, z0, opts._replace(criterion="exact"))  # Newton at t = 0, then every equilibrium's checks
     if isinstance(r, sparse.Start):
         return dataclasses.replace(t, z=r.z, status=int(Status.CONVERGED), residual=r.residual, origin=r)
@@ -255,7 +257,7 @@ def compliance(t: Large, e: Equilibrium, index: np.ndarray, params: StructurePar
         z = np.concatenate([q[i], lam[i], _gauge_multipliers(t, q[i], lam[i], theta)])
         rhs = np.zeros((m.n_z, len(cols)))
         rhs[: m.n_q] = G.T.toarray()
-        out[i] = G @ sparse.factor(_Path(t, theta, theta).kkt(z, 0.0)).solve(rhs)[: m.n_q]
+        out[i] = G @ sparse.factor(_Path(t, theta, theta).kkt(z, 0.0), t.ordering).solve(rhs)[: m.n_q]
     return out.reshape(shape + out.shape[1:])
 
 
@@ -285,7 +287,7 @@ def derivative(t: Large, e: Equilibrium, params: StructureParams, loads, dinputs
         [np.asarray(e.q), np.asarray(e.lam), _gauge_multipliers(t, np.asarray(e.q), np.asarray(e.lam), theta)]
     )
     K = _Path(t, theta, theta).kkt(z, 0.0)
-    dz = sparse.factor(K).solve(-np.asarray(_dF_dtheta(m.data, z, theta, dtheta)))
+    dz = sparse.factor(K, t.ordering).solve(-np.asarray(_dF_dtheta(m.data, z, theta, dtheta)))
     dx = np.asarray(m.T @ dz[: m.n_q]).reshape(-1, 3)
     return dz[: m.n_q], dz[m.n_q : m.n_q + len(m.constraints)], dx
 
@@ -327,7 +329,7 @@ def modes(t: Large, e: Equilibrium, params: StructureParams, loads, rods: np.nda
             massive[i] = False
             continue
         z = np.concatenate([q[i], lam[i], _gauge_multipliers(t, q[i], lam[i], theta)])
-        theta_k, V = _lowest(sparse.factor(_Path(t, theta, theta).kkt(z, 0.0)), M, m.n_q, count)
+        theta_k, V = _lowest(sparse.factor(_Path(t, theta, theta).kkt(z, 0.0), t.ordering), M, m.n_q, count)
         order = np.argsort(-theta_k)
         w2[i], shapes[i] = 1.0 / theta_k[order], V[:, order].T
     return w2.reshape(shape + (count,)), shapes.reshape(shape + shapes.shape[1:]), massive.reshape(shape)

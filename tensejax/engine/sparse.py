@@ -32,6 +32,8 @@ class Problem(Protocol):
 
     def residual(self, z: np.ndarray, t: float) -> np.ndarray: ...
 
+    ordering: str  # SuperLU's column ordering for its KKT matrices (:func:`ordering_of`)
+
     def kkt(self, z: np.ndarray, t: float, *, shift_q=0.0, shift_lam=0.0, hessian=1.0) -> sp.csc_matrix:
         """[[hessian H + shift_q I, A^T], [A, shift_lam I]] at z, t."""
 
@@ -43,59 +45,103 @@ class Problem(Protocol):
     def admissible(self, z: np.ndarray) -> int: ...
 
 
-def factor(K: sp.spmatrix):
-    """The sparse LU factorisation of K (SuperLU, COLAMD column ordering, partial pivoting); ``.solve(b)``."""
-    return spla.splu(sp.csc_matrix(K))
+#: SuperLU's settings that :func:`ordering_of` chooses from, by name: a symmetric minimum-degree ordering (on
+#: K + K^T) with threshold pivoting that keeps the diagonal unless another entry of its column is 10 times larger
+#: (where it keeps it, the factorisation is an LDL^T: :func:`negative_pivots`), and COLAMD with partial pivoting
+ORDERINGS = {
+    "symmetric": {"permc_spec": "MMD_AT_PLUS_A", "diag_pivot_thresh": 0.1, "options": {"SymmetricMode": True}},
+    "colamd": {"permc_spec": "COLAMD", "diag_pivot_thresh": 1.0},
+}
 
 
-#: the relative regularisation delta of the inertia test (:func:`stable`)
+def factor(K: sp.spmatrix, ordering: str = "symmetric"):
+    """The sparse LU factorisation of K (SuperLU with the settings ``ORDERINGS[ordering]``); ``.solve(b)``."""
+    return spla.splu(sp.csc_matrix(K), **ORDERINGS[ordering])
+
+
+def ordering_of(K: sp.spmatrix) -> str:
+    """The settings of :data:`ORDERINGS` whose factors of K have the fewest nonzeros (chosen once per structure, at
+    its reference equilibrium: minimum degree suits grids such as nets, COLAMD chains of bars such as towers)."""
+
+    def fill(o):
+        try:
+            return factor(K, o).nnz
+        except RuntimeError:  # singular
+            return np.inf
+
+    return min(ORDERINGS, key=fill)
+
+
+def negative_pivots(lu) -> int | None:
+    """The number of negative eigenvalues of K from its factorisation (:func:`factor`), by Sylvester's law of
+    inertia: where the rows were permuted as the columns (diagonal pivots only), U = D L^T and the signs of D are
+    those of K's eigenvalues; None where an off-diagonal pivot was taken."""
+    return int(np.sum(lu.U.diagonal() < 0)) if np.array_equal(lu.perm_r, lu.perm_c) else None
+
+
+#: the relative regularisation delta of the inertia count on K_delta (:func:`stability`)
 INERTIA_DELTA = 1e-9
 
 
-#: the eigenvalue of the reduced Hessian nearest zero, relative to H's scale, above which the inertia count's
-#: verdict stands alone (:func:`stability`): its rounding is some 1e-16 / INERTIA_DELTA of that scale
+#: the eigenvalue of the reduced Hessian nearest zero, relative to H's scale, above which an inertia count that
+#: finds a negative one stands alone (:func:`stability`): the count on K_delta rounds some 1e-16 / INERTIA_DELTA
 TRUSTED = 1e-6
+
+
+#: the Lanczos restarts allowed to one end of the spectrum (:func:`stability`)
+LANCZOS_RESTARTS = 20
 
 
 def stability(problem: Problem, z, t, lu=None) -> tuple[bool, float]:
     """Whether the reduced Hessian Z^T H Z (Z a basis of null(A)) at z, t is positive definite (Sec. 4.8,
-    Eqs. 45-47), and its smallest eigenvalue; ``lu``: the factorisation of the KKT matrix there, if at hand.
+    Eqs. 45-47), and its smallest eigenvalue; ``lu``: the factorisation (:func:`factor`) of the KKT matrix K there,
+    if at hand.
 
     The spectrum: the operator S v = (K^-1 [v; 0])_q is Z (Z^T H Z)^-1 Z^T, eigenvalues 1 / mu and zeros on
     range(A^T); its eigenvalue of largest magnitude (shift-invert Lanczos, ARPACK) gives mu_0, the eigenvalue
     nearest zero: the smallest where all are positive, and a proof of instability where negative (as past a
-    fold). The inertia: Sylvester's law on a symmetric LDL^T of K_delta = [[H, A^T], [A, -delta I]] (SuperLU
-    with diagonal pivots in a symmetric ordering, an LDL^T of the permuted matrix: U = D L^T), whose negative
-    pivots are the m of the -delta I block and those of its Schur complement H + A^T A / delta (Finsler), one
-    for each negative mu whose magnitude is above the rounding (:data:`TRUSTED`). Stable where mu_0 > 0 and
-    none is counted; unstable where one is counted and mu_0 is above the rounding; otherwise the most negative
-    eigenvalue of S decides (a negative one beyond 1e-12 of the largest, the rounding of its zeros: unstable)
-    and gives the smallest mu."""
-    K = problem.kkt(z, t)
-    h, a = problem.scales(K)
-    lu = lu or factor(K)
-    n_q, n_z = problem.n_q, K.shape[0]
+    fold). The inertia: K has m + (the negative mu) negative eigenvalues (Gould's theorem, A of full rank), which
+    Sylvester's law counts on the factorisation where it took diagonal pivots only (:func:`negative_pivots`);
+    elsewhere (a zero diagonal met) on a symmetric LDL^T of K_delta = [[H, A^T], [A, -delta I]], whose negative
+    pivots are the m of the -delta I block and those of its Schur complement H + A^T A / delta (Finsler): the
+    negative mu above the rounding (:data:`TRUSTED`). Stable where mu_0 > 0 and no negative mu is counted;
+    unstable where one is counted and mu_0 is above the rounding; otherwise the most negative eigenvalue of S
+    decides (a negative one beyond 1e-12 of the largest, the rounding of its zeros: unstable) and gives the
+    smallest mu. That end of S's spectrum lies next to its cluster of zeros, where Lanczos converges slowly: after
+    :data:`LANCZOS_RESTARTS` restarts without a negative eigenvalue the point counts as stable (mu_0 > 0 then,
+    below TRUSTED of H's scale: a structure near neutral stability, such as a tall tower near buckling)."""
+    n_q = problem.n_q
+    lu = lu or factor(problem.kkt(z, t), problem.ordering)
+    m = lu.shape[0] - n_q
 
     def apply(v):
-        return lu.solve(np.concatenate([v, np.zeros(n_z - n_q)]))[:n_q]
+        return lu.solve(np.concatenate([v, np.zeros(m)]))[:n_q]
 
     def end(which):
         if n_q <= 8:  # ARPACK needs more unknowns than its Krylov space
             vals = np.linalg.eigvalsh(np.column_stack([apply(e) for e in np.eye(n_q)])) if n_q else np.ones(1)
             return float({"LM": vals[np.argmax(np.abs(vals))], "SA": vals.min()}[which])
         S = spla.LinearOperator((n_q, n_q), matvec=apply, dtype=float)
-        return float(spla.eigsh(S, k=1, which=which, tol=1e-12, v0=np.ones(n_q), return_eigenvectors=False)[0])
+        try:
+            return float(spla.eigsh(S, k=1, which=which, tol=1e-12, v0=np.ones(n_q), maxiter=LANCZOS_RESTARTS,
+                                    return_eigenvectors=False)[0])  # fmt: skip
+        except spla.ArpackNoConvergence as err:  # the end near S's cluster of zeros: none negative found
+            return float(np.min(err.eigenvalues, initial=0.0))
 
     largest = end("LM")
     mu_0 = 1.0 / largest if largest else np.inf
     if mu_0 < 0:
         return False, mu_0
-    K_delta = problem.kkt(z, t, shift_lam=-INERTIA_DELTA * a * a / h)
-    try:
-        ldl = spla.splu(K_delta, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-        extra = int(np.sum(ldl.U.diagonal() < 0)) - (n_z - n_q) if np.array_equal(ldl.perm_r, ldl.perm_c) else None
-    except RuntimeError:  # a zero pivot
-        extra = None
+    negative = negative_pivots(lu)
+    h, a = problem.scales(problem.kkt(z, t))
+    if negative is None:
+        K_delta = problem.kkt(z, t, shift_lam=-INERTIA_DELTA * a * a / h)
+        try:
+            ldl = spla.splu(K_delta, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+            negative = negative_pivots(ldl)
+        except RuntimeError:  # a zero pivot
+            pass
+    extra = None if negative is None else negative - m
     if extra == 0:
         return True, mu_0
     lo = end("SA")
@@ -148,7 +194,7 @@ def _corrected(problem: Problem, z, t, opts: Options, steps: int):
         if k == steps or not np.isfinite(r) or (k >= 3 and r > r_prev):
             return z, r, k, Status.NONFINITE if not np.isfinite(r) else Status.FOLD
         try:
-            dz = factor(problem.kkt(z, t)).solve(-F)
+            dz = factor(problem.kkt(z, t), problem.ordering).solve(-F)
         except RuntimeError:  # K exactly singular: no Newton step (a mechanism, e.g. once cables slacken)
             return z, r, k, Status.FOLD
         z = z + dz * min(1.0, float(opts.max_step) / max(float(np.max(np.abs(dz))), np.finfo(float).tiny))
@@ -159,7 +205,7 @@ def _corrected(problem: Problem, z, t, opts: Options, steps: int):
 def _accepted(problem: Problem, z, t):
     """At a converged z: z polished by one Newton step where it is small (quadratic convergence), and the
     factorisation of the KKT matrix there."""
-    lu = factor(problem.kkt(z, t))
+    lu = factor(problem.kkt(z, t), problem.ordering)
     dz = lu.solve(-problem.residual(z, t))
     return (z + dz if np.max(np.abs(dz)) < 1e-8 else z), lu
 
@@ -254,7 +300,7 @@ def relax(problem: Relaxable, q0: np.ndarray, *, ell: float, k: float, opts: Opt
             violation, steps = violation_now, 0
             continue
         M = problem.kkt(z_aug, 0.0, shift_q=tau, shift_lam=-1.0 / mu)
-        dq = factor(M).solve(np.concatenate([-g, np.zeros(m)]))[:n]
+        dq = factor(M, problem.ordering).solve(np.concatenate([-g, np.zeros(m)]))[:n]
         trial = q + dq
         better = aug(trial, lam, mu)[0]
         if np.isfinite(better) and better < value:
@@ -265,5 +311,7 @@ def relax(problem: Relaxable, q0: np.ndarray, *, ell: float, k: float, opts: Opt
     # least-squares multipliers at the positions reached: [[I, A^T], [A, 0]] [r; lambda] = [-dU/dq; 0]
     z = np.concatenate([q, np.zeros(m)])
     g = problem.residual(z, 0.0)[:n]
-    lam = factor(problem.kkt(z, 0.0, shift_q=1.0, hessian=0.0)).solve(np.concatenate([-g, np.zeros(m)]))[n:]
+    lam = factor(problem.kkt(z, 0.0, shift_q=1.0, hessian=0.0), problem.ordering).solve(
+        np.concatenate([-g, np.zeros(m)])
+    )[n:]
     return np.concatenate([q, lam]), trips
