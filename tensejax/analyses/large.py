@@ -126,6 +126,7 @@ class _Path:
     def __init__(self, t: Large, theta0, theta1):
         self.t, self.theta0, self.theta1 = t, theta0, theta1
         self.d, self.n_q, self.ordering = t.layout.data, t.layout.n_q, t.ordering
+        self.constant = t.origin if t.origin and _same_hessian(t, theta0, theta1) else None
 
     def residual(self, z, s):
         return np.asarray(_residual(self.d, z, self.theta0, self.theta1, s))
@@ -147,6 +148,16 @@ class _Path:
 
     def constraints(self, q):
         return np.asarray(_constraints(self.d, q, self.theta0))
+
+
+def _same_hessian(t: Large, theta0, theta1) -> bool:
+    """Whether the KKT matrix is the same at every point of the path from theta0 to theta1: a structure of springs
+    of rest length 0 (each one's Hessian block k I whatever its length) and no bars or cables, the stiffnesses
+    equal at both ends (the loads, and the inputs that drive nothing else, may differ)."""
+    if len(t.layout.constraints):
+        return False
+    p0, p1 = (members.resolve(t.layout.data, th[0], th[1]) for th in (theta0, theta1))
+    return bool(jnp.all(p0.rest_length == 0) & jnp.all(p1.rest_length == 0) & jnp.all(p0.stiffness == p1.stiffness))
 
 
 def _scales_of(pat: members.Pattern, K) -> tuple[float, float]:

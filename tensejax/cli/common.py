@@ -131,6 +131,12 @@ def add_structure(p, *, loads: bool = True) -> None:
     g.add_argument(
         "--input", action="append", default=[], metavar="NAME=VALUE", help="set an input of the structure; repeatable"
     )
+    g.add_argument(
+        "--solver",
+        choices=("auto", "dense", "sparse"),
+        default="auto",
+        help="the dense engine or the sparse solver for large structures (auto: by size, docs/large.md)",
+    )
 
 
 def structure_from(args):
@@ -142,7 +148,7 @@ def structure_from(args):
     if getattr(args, "rho", None) is not None:
         raise InvalidInput("--rho is for the 3-PUPS; a structure takes --input NAME=VALUE")
     try:
-        t = tensegrity.prepare(args.structure)
+        t = tensegrity.prepare(args.structure, solver=getattr(args, "solver", "auto"))
     except ValueError as err:
         raise InvalidInput(str(err)) from None
     if t.status != Status.CONVERGED:

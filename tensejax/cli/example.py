@@ -10,6 +10,9 @@ from .common import finite_float, print_json
 #: the generators of :mod:`tensejax.structures.generators` by name, and the shipped examples
 GENERATORS = ("net", "tower", "dome")
 
+#: what a generator's parameter that defaults to None stands for
+NONE_MEANS = {"bar_length": "the drawn one", "twist": "90 + 180 / bars degrees, the Kenner prism's twist"}
+
 
 def _generator(name: str):
     from ..structures import generators
@@ -39,7 +42,7 @@ def _options(p, fn) -> None:
                            metavar=("FX", "FY", "FZ"), help=f"(default {' '.join(map(str, default))})")  # fmt: skip
         elif isinstance(default, bool) or default is None or isinstance(default, float):
             p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=finite_float,
-                           help=f"(default {'the drawn one' if default is None else default})")  # fmt: skip
+                           help=f"(default {NONE_MEANS[name] if default is None else default})")  # fmt: skip
         else:
             p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=int, help=f"(default {default})")
 

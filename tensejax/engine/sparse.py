@@ -32,7 +32,8 @@ class Problem(Protocol):
 
     def residual(self, z: np.ndarray, t: float) -> np.ndarray: ...
 
-    ordering: str  # SuperLU's column ordering for its KKT matrices (:func:`ordering_of`)
+    ordering: str  # SuperLU's settings for its KKT matrices (:func:`ordering_of`)
+    constant: Start | None  # where K is the same at every z and t of the path (a linear structure): its start
 
     def kkt(self, z: np.ndarray, t: float, *, shift_q=0.0, shift_lam=0.0, hessian=1.0) -> sp.csc_matrix:
         """[[hessian H + shift_q I, A^T], [A, shift_lam I]] at z, t."""
@@ -54,14 +55,46 @@ ORDERINGS = {
 }
 
 
+class Kronecker(NamedTuple):
+    """The factorisation of K = L kron I_3 (three identical, independent systems, one per coordinate: a structure
+    of free nodes and springs of rest length 0, whose Hessian blocks are k I, as a force density network) by the
+    factorisation ``lu`` of L, a third of K's size."""
+
+    lu: object
+
+    @property
+    def shape(self):
+        return (3 * self.lu.shape[0], 3 * self.lu.shape[1])
+
+    def solve(self, b):
+        b = np.asarray(b)
+        n = self.lu.shape[0]
+        return self.lu.solve(b.reshape(n, -1)).reshape(b.shape)
+
+
+def _kronecker_factor(K: sp.spmatrix) -> sp.csc_matrix | None:
+    """L where K = L kron I_3 (to 1e-13 of K's largest entry: the rounding of its member blocks), else None."""
+    if K.shape[0] % 3 or not K.nnz:
+        return None
+    L = sp.csc_matrix(K[::3, ::3])
+    return L if abs(sp.kron(L, sp.eye(3), format="csc") - K).max() <= 1e-13 * abs(K).max() else None
+
+
 def factor(K: sp.spmatrix, ordering: str = "symmetric"):
-    """The sparse LU factorisation of K (SuperLU with the settings ``ORDERINGS[ordering]``); ``.solve(b)``."""
+    """The sparse LU factorisation of K (SuperLU with the settings ``ORDERINGS[ordering]``); ``.solve(b)``. With
+    ``"kronecker"``, a :class:`Kronecker` factorisation where K = L kron I_3, else the symmetric one."""
+    if ordering == "kronecker":
+        L = _kronecker_factor(K)
+        return factor(K) if L is None else Kronecker(factor(L))
     return spla.splu(sp.csc_matrix(K), **ORDERINGS[ordering])
 
 
 def ordering_of(K: sp.spmatrix) -> str:
-    """The settings of :data:`ORDERINGS` whose factors of K have the fewest nonzeros (chosen once per structure, at
-    its reference equilibrium: minimum degree suits grids such as nets, COLAMD chains of bars such as towers)."""
+    """``"kronecker"`` where K = L kron I_3 (:class:`Kronecker`), else the settings of :data:`ORDERINGS` whose factors
+    of K have the fewest nonzeros (chosen once per structure, at its reference equilibrium: minimum degree suits
+    grids such as nets, COLAMD chains of bars such as towers)."""
+    if _kronecker_factor(K) is not None:
+        return "kronecker"
 
     def fill(o):
         try:
@@ -76,6 +109,9 @@ def negative_pivots(lu) -> int | None:
     """The number of negative eigenvalues of K from its factorisation (:func:`factor`), by Sylvester's law of
     inertia: where the rows were permuted as the columns (diagonal pivots only), U = D L^T and the signs of D are
     those of K's eigenvalues; None where an off-diagonal pivot was taken."""
+    if isinstance(lu, Kronecker):
+        n = negative_pivots(lu.lu)
+        return None if n is None else 3 * n
     return int(np.sum(lu.U.diagonal() < 0)) if np.array_equal(lu.perm_r, lu.perm_c) else None
 
 
@@ -173,12 +209,18 @@ class Start(NamedTuple):
     stability: tuple[bool, float] | None
 
 
+def _factor_at(problem: Problem, z, t):
+    """The factorisation of K at z, t: the start's where K is constant along the path."""
+    return problem.constant.lu if problem.constant else factor(problem.kkt(z, t), problem.ordering)
+
+
 def _check(problem: Problem, z, t, lu, exact: bool):
     """The status of an equilibrium (admissible, and stable under the exact criterion) and its stability."""
     status = problem.admissible(z)
     if not exact or status != Status.CONVERGED:
         return status, None
-    stab = stability(problem, z, t, lu)
+    stab = problem.constant.stability if problem.constant and problem.constant.stability else None
+    stab = stab or stability(problem, z, t, lu)
     return (Status.CONVERGED if stab[0] else Status.UNSTABLE), stab
 
 
@@ -194,7 +236,7 @@ def _corrected(problem: Problem, z, t, opts: Options, steps: int):
         if k == steps or not np.isfinite(r) or (k >= 3 and r > r_prev):
             return z, r, k, Status.NONFINITE if not np.isfinite(r) else Status.FOLD
         try:
-            dz = factor(problem.kkt(z, t), problem.ordering).solve(-F)
+            dz = _factor_at(problem, z, t).solve(-F)
         except RuntimeError:  # K exactly singular: no Newton step (a mechanism, e.g. once cables slacken)
             return z, r, k, Status.FOLD
         z = z + dz * min(1.0, float(opts.max_step) / max(float(np.max(np.abs(dz))), np.finfo(float).tiny))
@@ -205,7 +247,7 @@ def _corrected(problem: Problem, z, t, opts: Options, steps: int):
 def _accepted(problem: Problem, z, t):
     """At a converged z: z polished by one Newton step where it is small (quadratic convergence), and the
     factorisation of the KKT matrix there."""
-    lu = factor(problem.kkt(z, t), problem.ordering)
+    lu = _factor_at(problem, z, t)
     dz = lu.solve(-problem.residual(z, t))
     return (z + dz if np.max(np.abs(dz)) < 1e-8 else z), lu
 
