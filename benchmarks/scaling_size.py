@@ -10,7 +10,8 @@ of its own, in one run:
 - SciPy's sparse direct solve of the nets' linear system (the exact solution, the nets' reference).
 
 Each structure is prepared (relaxed from its drawing) with its described loads, then solved under 1.5 times
-them (nets) or under a load of 1e-6 on each top-ring node (towers: a tall tower buckles under much more): the
+them (nets) or under a downward load of 0.01 / stages^2 on each top-ring node (towers: a tower's buckling load
+falls like the inverse square of its height; this is a few per cent of it): the
 first solve (with its compilation), then the best of ``--repeat``. Reported per row: members, KKT unknowns,
 prepare, first and best solve seconds, peak RSS (VmHWM), status, and the largest difference of the nodes from
 tensejax's. The growth exponent of the best solve time in members is the least-squares slope of log time on
@@ -47,7 +48,8 @@ def target_loads(s):
     if s.name.startswith("net"):
         return 1.5 * s.loads
     f = np.zeros_like(s.loads)
-    f[-3:, 2] = -1e-6
+    stages = len(s.node_names) // 3 - 1
+    f[-3:, 2] = -1e-2 / stages**2  # a tower's buckling load falls like 1 / height^2: a few % of it
     return f
 
 

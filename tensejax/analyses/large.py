@@ -156,8 +156,16 @@ def _same_hessian(t: Large, theta0, theta1) -> bool:
     equal at both ends (the loads, and the inputs that drive nothing else, may differ)."""
     if len(t.layout.constraints):
         return False
-    p0, p1 = (members.resolve(t.layout.data, th[0], th[1]) for th in (theta0, theta1))
-    return bool(jnp.all(p0.rest_length == 0) & jnp.all(p1.rest_length == 0) & jnp.all(p0.stiffness == p1.stiffness))
+    p0, p1 = (_resolved(t, th[0], th[1]) for th in (theta0, theta1))
+    return bool(np.all(p0.rest_length == 0) & np.all(p1.rest_length == 0) & np.all(p0.stiffness == p1.stiffness))
+
+
+def _resolved(t: Large, u, p: StructureParams) -> StructureParams:
+    """:func:`tensejax.models.nodal.resolve` on the host: the parameters with the input-driven entries from u."""
+    u = np.atleast_1d(np.asarray(u, dtype=float))
+    src = jax.tree.map(np.asarray, t.layout.data.src)
+    take = lambda i, v: np.where(i >= 0, u[np.maximum(i, 0)] if u.size else 0.0, v)  # noqa: E731
+    return StructureParams(*(take(i, np.asarray(v, dtype=float)) for i, v in zip(src, p, strict=True)))
 
 
 def _scales_of(pat: members.Pattern, K) -> tuple[float, float]:
@@ -169,8 +177,9 @@ def _scales_of(pat: members.Pattern, K) -> tuple[float, float]:
 
 
 def _theta(u, p, f):
-    return (jnp.asarray(u, dtype=float), StructureParams(*(jnp.asarray(a, dtype=float) for a in p)),
-            jnp.asarray(f, dtype=float))  # fmt: skip
+    """(inputs, params, loads) as host arrays: the compiled programs' arguments."""
+    return (np.asarray(u, dtype=float), StructureParams(*(np.asarray(a, dtype=float) for a in p)),
+            np.asarray(f, dtype=float))  # fmt: skip
 
 
 def prepare(s: description.Structure, opts: Options) -> Large:
@@ -247,7 +256,7 @@ def solve(t: Large, u, params: StructureParams, loads, opts: Options, progress=N
         points = [_point(t, t.inputs, t.params, t.loads, opts)]
     out = {k: np.stack([p[k] for p in points]).reshape(shape + np.shape(points[0][k])) if n else
            np.zeros(shape + np.shape(points[0][k]), np.asarray(points[0][k]).dtype) for k in points[0]}  # fmt: skip
-    return Equilibrium(**{k: jnp.asarray(v) for k, v in out.items()})
+    return Equilibrium(**jax.device_put(out))
 
 
 def compliance(t: Large, e: Equilibrium, index: np.ndarray, params: StructureParams, loads) -> np.ndarray:
@@ -335,7 +344,7 @@ def modes(t: Large, e: Equilibrium, params: StructureParams, loads, rods: np.nda
     for i in np.flatnonzero(status == Status.CONVERGED):
         p = StructureParams(*(a[i] for a in P))
         theta = _theta(rho[i], p, f[i])
-        M = mass_matrix(t, members.resolve(m.data, theta[0], theta[1]).mass, rods)
+        M = mass_matrix(t, _resolved(t, theta[0], theta[1]).mass, rods)
         if np.any(M.diagonal() <= 0):
             massive[i] = False
             continue
