@@ -256,7 +256,7 @@ def solve(t: Large, u, params: StructureParams, loads, opts: Options, progress=N
         points = [_point(t, t.inputs, t.params, t.loads, opts)]
     out = {k: np.stack([p[k] for p in points]).reshape(shape + np.shape(points[0][k])) if n else
            np.zeros(shape + np.shape(points[0][k]), np.asarray(points[0][k]).dtype) for k in points[0]}  # fmt: skip
-    return Equilibrium(**jax.device_put(out))
+    return Equilibrium(**out)  # host arrays: the sparse solver runs on the host
 
 
 def compliance(t: Large, e: Equilibrium, index: np.ndarray, params: StructureParams, loads) -> np.ndarray:
