@@ -233,3 +233,41 @@ def test_snelson_x_example():
     force = e.member_force
     expected = [-tension * a / side, -tension * math.sqrt(2) / side, *[tension] * 4]
     np.testing.assert_allclose(force, expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["kenner3", "snelson_x", "tower", "dome", "net"])
+def test_sparse_analysis_equals_the_svd(name):
+    """The sparse analysis (an inertia count of [[0, A], [A^T, 0]] for the rank, Lanczos for the null vectors) gives
+    the SVD's rank, counts and self-stress space, at the drawing and at the equilibrium."""
+    from tensejax import structure, tensegrity
+
+    s = {"tower": lambda: structure.tower(5, 3), "dome": lambda: structure.dome(6, 2),
+         "net": lambda: structure.net(6, 6)}.get(name, lambda: structure.load(name))()  # fmt: skip
+    for positions in (None, tensegrity.prepare(s).nodes_ref):
+        dense, sparse = selfstress(s, positions, solver="dense"), selfstress(s, positions, solver="sparse")
+        assert (sparse.rank, sparse.self_stress_states, sparse.mechanisms) == (
+            dense.rank, dense.self_stress_states, dense.mechanisms)  # fmt: skip
+        if dense.self_stress_states:
+            project = lambda S: S.T @ np.linalg.pinv(S.T)  # noqa: E731
+            np.testing.assert_allclose(project(sparse.states), project(dense.states), atol=1e-8)
+        np.testing.assert_allclose(sparse.singular_values[0], dense.singular_values[0], rtol=1e-10)
+
+
+def test_sparse_counts_at_scale(capsys, tmp_path):
+    """A 300-stage tower (2,700 members) at its equilibrium: one self-stress state and one mechanism per stage, as the
+    SVD finds for 40 stages; the command line counts them with --no-states."""
+    from tensejax import structure, tensegrity
+
+    small = structure.tower(40, 3)
+    dense = selfstress(small, tensegrity.prepare(small).nodes_ref, solver="dense")
+    assert dense.self_stress_states == dense.mechanisms == 40
+    s = structure.tower(300, 3)
+    r = selfstress(s, tensegrity.prepare(s).nodes_ref, states=False)
+    assert r.self_stress_states == r.mechanisms == 300 and r.states.shape == (0, 2700)
+    with pytest.raises(ValueError, match="states=False"):
+        selfstress(s, tensegrity.prepare(s).nodes_ref)
+    path = tmp_path / "tower.json"
+    path.write_text(json.dumps(s.to_dict()))
+    assert run(["selfstress", "--structure", str(path), "--at-equilibrium", "--no-states", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["self_stress_states"] == d["mechanisms"] == 300

@@ -25,8 +25,11 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
-from ..models.nodal import support_basis
+from ..engine.sparse import negative_pivots
+from ..models.nodal import node_map, support_basis
 from ..structures import description
 from .tensegrity import Tensegrity
 
@@ -76,16 +79,17 @@ def _rank(sv: np.ndarray, rtol: float) -> int:
     return int(np.sum(sv > rtol * sv[0])) if sv.size and sv[0] > 0 else 0
 
 
-def equilibrium_matrix(s: description.Structure, x: np.ndarray) -> np.ndarray:
-    """A (n_free x b): column of member (i, j) holds B_i^T (x_i - x_j) and B_j^T (x_j - x_i)."""
-    bases = [support_basis(kind, d) for kind, d in s.supports]
-    start = np.cumsum([0] + [b.shape[1] for b in bases])
-    A = np.zeros((start[-1], len(s.members)))
-    for c, m in enumerate(s.members):
-        d = x[m.j] - x[m.i]
-        A[start[m.i] : start[m.i + 1], c] -= bases[m.i].T @ d
-        A[start[m.j] : start[m.j + 1], c] += bases[m.j].T @ d
-    return A
+def equilibrium_matrix(s: description.Structure, x: np.ndarray, *, sparse: bool = False):
+    """A (n_free x b): column of member (i, j) holds B_i^T (x_i - x_j) and B_j^T (x_j - x_i); a SciPy sparse
+    matrix with ``sparse``: T^T D with D (3N x b) the member vectors at their two nodes."""
+    i = np.array([m.i for m in s.members], dtype=int)
+    j = np.array([m.j for m in s.members], dtype=int)
+    d = x[j] - x[i]
+    c = np.arange(len(s.members))
+    rows = np.concatenate([3 * i[:, None] + np.arange(3), 3 * j[:, None] + np.arange(3)], axis=1).ravel()
+    D = sp.csr_matrix((np.concatenate([-d, d], axis=1).ravel(), (rows, np.repeat(c, 6))), shape=(3 * len(x), len(c)))
+    A = (node_map(s).T @ D).tocsr()
+    return A if sparse else A.toarray()
 
 
 def rigid_motions(s: description.Structure, x: np.ndarray, rtol: float = RTOL) -> int:
@@ -100,7 +104,7 @@ def rigid_motions(s: description.Structure, x: np.ndarray, rtol: float = RTOL) -
         allowed.append((np.eye(3) - B @ B.T) @ R)  # the part of v_k the support forbids must vanish
         free.append(B.T @ R)
     C = np.vstack(allowed)
-    sv, vt = np.linalg.svd(C)[1:]
+    sv, vt = np.linalg.svd(C, full_matrices=False)[1:]
     null = vt[_rank(sv, rtol) :].T  # admissible (t, w), an orthonormal basis
     if null.shape[1] == 0:
         return 0
@@ -118,7 +122,16 @@ def _fix_sign(state: np.ndarray, kinds: np.ndarray) -> np.ndarray:
     return np.sign(balance) * state / big
 
 
-def selfstress(structure, positions=None, *, rtol: float = RTOL) -> SelfStress:
+#: ``solver="auto"`` analyses the equilibrium matrix as a sparse one above this many entries (n_free b)
+SPARSE_ENTRIES = 4_000_000
+
+#: the most null vectors (self-stress states, mechanisms and rigid motions) the sparse analysis computes
+SPARSE_ZEROS = 256
+
+
+def selfstress(
+    structure, positions=None, *, rtol: float = RTOL, solver: str = "auto", states: bool = True
+) -> SelfStress:
     """Self-stress states and mechanisms of ``structure`` (a :class:`~tensejax.structure.Structure`, a
     description dict, a JSON path or a :class:`~tensejax.tensegrity.Tensegrity`) at ``positions``: the
     drawing by default, a node array (N, 3) or one :class:`~tensejax.tensegrity.StructureEquilibrium`.
@@ -129,25 +142,85 @@ def selfstress(structure, positions=None, *, rtol: float = RTOL) -> SelfStress:
     compare spaces, not vectors. Each state is then scaled to a largest absolute value of 1, its sign
     chosen so that cables and springs pull and bars push on balance (``sum_tension q - sum_bars q > 0``;
     where that sum is zero, the first entry of largest magnitude is positive). Whether a state is
-    feasible (every cable in tension) is not checked."""
+    feasible (every cable in tension) is not checked.
+
+    ``solver``: ``"dense"`` (the SVD above), ``"sparse"`` (:func:`_null_space`: an inertia count for the rank and
+    Lanczos for the null vectors, for structures of thousands of members; ``singular_values`` then holds the largest
+    and those found near zero, ``matrix`` is a SciPy sparse matrix) or ``"auto"``: sparse above
+    :data:`SPARSE_ENTRIES` entries of A. ``states=False`` (the sparse analysis): the counts without the states (an
+    empty array), for structures with more than :data:`SPARSE_ZEROS` null vectors."""
+    if solver not in ("auto", "dense", "sparse"):
+        raise ValueError(f"solver must be 'auto', 'dense' or 'sparse', got {solver!r}")
     s = _structure(structure)
     x = _positions(s, positions)
-    A = equilibrium_matrix(s, x)
+    A = equilibrium_matrix(s, x, sparse=True)
     b = A.shape[1]
-    if A.shape[0]:
-        _, sv, vt = np.linalg.svd(A)
-    else:  # every node fixed: every member is a self-stress state
-        sv, vt = np.zeros(0), np.eye(b)
-    r = _rank(sv, rtol)
+    if solver == "sparse" or solver == "auto" and A.shape[0] * b > SPARSE_ENTRIES:
+        r, sv, null = _null_space(A, rtol, states)
+    else:
+        A = A.toarray()
+        if A.shape[0]:
+            _, sv, vt = np.linalg.svd(A)
+        else:  # every node fixed: every member is a self-stress state
+            sv, vt = np.zeros(0), np.eye(b)
+        r = _rank(sv, rtol)
+        null = vt[r:]
     kinds = np.array([-1.0 if m.type == "bar" else 1.0 for m in s.members])
-    states = np.array([_fix_sign(v, kinds) for v in vt[r:]]).reshape(b - r, b)
+    found = np.array([_fix_sign(v, kinds) for v in null]).reshape(len(null), b)
     n_rigid = rigid_motions(s, x, rtol)
     return SelfStress(
         rank=r,
         self_stress_states=b - r,
         mechanisms=A.shape[0] - r - n_rigid,
-        states=states,
+        states=found,
         singular_values=sv,
         matrix=A,
         rigid_motions=n_rigid,
     )
+
+
+def _zeros(M: sp.spmatrix, tau: float) -> int | None:
+    """The eigenvalues of the symmetric M in [-tau, tau): Sylvester's law on symmetric LDL^T factorisations of
+    M + tau I and M - tau I (:func:`tensejax.engine.sparse.negative_pivots`), None where one needed an off-diagonal
+    pivot."""
+    counts = []
+    for shift in (tau, -tau):
+        K = sp.csc_matrix(M + shift * sp.eye(M.shape[0]))
+        try:
+            lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        except RuntimeError:  # a zero pivot
+            return None
+        counts.append(negative_pivots(lu))
+    return None if None in counts else counts[1] - counts[0]
+
+
+def _null_space(A: sp.csr_matrix, rtol: float, want_states: bool):
+    """rank A, singular values and an orthonormal basis (b - r, b) of null(A) from M = [[0, A], [A^T, 0]], whose
+    eigenvalues are +-sigma and zeros on null(A) and null(A^T): the count z of its eigenvalues within ``rtol`` of
+    the largest singular value (Lanczos on A^T A) by an inertia count (:func:`_zeros`) gives r = (n + b - z) / 2;
+    the states are the member parts of the eigenvectors of those z eigenvalues (shift-invert Lanczos, ARPACK),
+    computed where ``want_states`` and z is at most :data:`SPARSE_ZEROS`."""
+    n, b = A.shape
+    if not n or not A.nnz:
+        return 0, np.zeros(0), np.eye(b)  # every node fixed: every member is a self-stress state
+    smax = float(np.sqrt(spla.eigsh(A.T @ A, k=1, which="LA", return_eigenvectors=False)[0])) if b > 1 else (
+        float(np.linalg.norm(A.toarray())))  # fmt: skip
+    M = sp.bmat([[None, A], [A.T, None]], format="csc")
+    z = _zeros(M, rtol * smax)
+    if z is None or (n + b - z) % 2:
+        raise ValueError("the sparse rank count failed (a zero pivot); use solver='dense'")
+    r = (n + b - z) // 2
+    if not want_states:
+        return r, np.array([smax]), np.zeros((0, b))
+    if z > SPARSE_ZEROS:
+        raise ValueError(
+            f"{b - r} self-stress states and {n - r} mechanisms and rigid motions: more than the {SPARSE_ZEROS} "
+            "null vectors the sparse analysis computes; pass states=False for the counts alone"
+        )
+    k = min(z + 1, n + b - 1)
+    vals, vecs = spla.eigsh(M, k=k, sigma=-1e-10 * smax, which="LM", tol=1e-13)
+    zero = np.argsort(np.abs(vals))[:z]
+    # the zero eigenspace is null(A^T) x {0} + {0} x null(A): its member parts span null(A)
+    u, w, _ = np.linalg.svd(vecs[n:, zero], full_matrices=False)
+    small = np.sort(np.abs(vals[vals >= -rtol * smax]))[::-1]
+    return r, np.concatenate([[smax], small]), u[:, w > 0.5].T

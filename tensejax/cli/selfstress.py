@@ -28,7 +28,10 @@ def _cmd_selfstress(args) -> int:
             print(f"no stable equilibrium from the drawing ({status.name.lower()}: {status.message})", file=sys.stderr)
             return EXIT_NO_EQUILIBRIUM
         positions = t.nodes_ref
-    r = selfstress(s, positions, **({} if args.rtol is None else {"rtol": args.rtol}))
+    try:
+        r = selfstress(s, positions, states=not args.no_states, **({} if args.rtol is None else {"rtol": args.rtol}))
+    except ValueError as err:
+        raise InvalidInput(str(err)) from None
     d = {
         "rank": r.rank,
         "self_stress_states": r.self_stress_states,
@@ -63,6 +66,11 @@ def add_selfstress(sub) -> None:
         "--rtol",
         type=positive_float,
         help="rank tolerance: singular values above rtol times the largest count (default 1e-8)",
+    )
+    p.add_argument(
+        "--no-states",
+        action="store_true",
+        help="the counts without the states (a large structure's equilibrium matrix is analysed sparse, docs/large.md)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=_cmd_selfstress)
