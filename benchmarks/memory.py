@@ -26,7 +26,7 @@ import jax, numpy as np
 from tensejax import structure, tensegrity
 from tensejax.engine import batch, continuation
 m = int(sys.argv[1])
-t = tensegrity.prepare(structure.net(m, m))
+t = tensegrity.prepare(structure.net(m, m), solver="dense")  # the dense engine's memory
 out = {"free_coordinates": t.layout.n_q, "kkt_unknowns": t.model.n_q + t.model.n_constraints, "bucket": list(t.bucket)}
 for chunk in (1, 256):
     u0, q0 = tensegrity._reference_starts(t, (chunk,))
