@@ -101,6 +101,8 @@ def test_derivatives_and_modes_equal_dense():
             return tensegrity.solve(dense, loads=f + h * (0 if dloads is None else dloads), params=moved).nodes
 
         np.testing.assert_allclose(dx, jax.jacfwd(nodes)(0.0), atol=1e-10)
+    with pytest.raises(ValueError, match="runs on the host"):
+        jax.jacfwd(lambda h: tensegrity.solve(sparse, loads=f + h * df).nodes)(0.0)
     rods = {m.name: 0.1 for m in s.members}
     md = analyses.modes(dense, loads=f, rod_masses=rods, count=5)
     ms = analyses.modes(sparse, loads=f, rod_masses=rods, count=5)

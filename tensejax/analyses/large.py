@@ -242,6 +242,11 @@ def _fields(t: Large, z, theta, status, iterations, residual, load_factor, lu, s
 def solve(t: Large, u, params: StructureParams, loads, opts: Options, progress=None) -> Equilibrium:
     """The equilibria at inputs u (..., n_inputs) under params and loads broadcast to the same batch shape
     (:func:`tensejax.tensegrity.broadcast`), point by point."""
+    if any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves((u, params, loads))):
+        raise ValueError(
+            "the sparse solver runs on the host: jax.jit, grad and vmap do not go through it; differentiate with "
+            "tensejax.analyses.large.derivative, or prepare the structure with solver='dense'"
+        )
     shape = u.shape[:-1]
     n = math.prod(shape)
     flat = lambda a, k: np.asarray(a).reshape((n,) + np.shape(a)[len(shape) :])  # noqa: E731
