@@ -17,6 +17,8 @@ from tensejax import Status, analyses, structure, tensegrity
 from tensejax.analyses import large
 from tensejax.cli import run
 
+import helpers
+
 
 def _loads(s, rows):
     f = np.zeros((len(s.node_names), 3))
@@ -181,6 +183,22 @@ def test_fold_at_scale():
     assert 0 < float(e.min_reduced_hessian_eig) < 1e-3 * float(e0.min_reduced_hessian_eig)
     below = tensegrity.solve(t, loads=0.98 * float(e.load_factor) * f)
     assert int(below.status) == Status.CONVERGED and bool(below.stable)
+
+
+def test_a_second_structure_of_the_same_size_compiles_nothing():
+    """The sparse solver's programs take a structure's arrays as arguments: another 20 x 20 net (other stiffness,
+    loads, drawing scale) prepares, solves and has its compliance without tracing or compiling anything."""
+    first = tensegrity.prepare(structure.net(20, 20))
+    tensegrity.solve(first), tensegrity.compliance(first, "N10_10")
+
+    def other():
+        t = tensegrity.prepare(structure.net(20, 20, spacing=1.5, stiffness=2.0, load=(0.0, 0.05, -0.3)))
+        return t, tensegrity.solve(t), tensegrity.compliance(t, "N10_10")
+
+    (t, e, c), events = helpers.compiled_by(other)
+    assert isinstance(t, large.Large) and events == []
+    assert int(e.status) == Status.CONVERGED and np.all(np.isfinite(c.full))
+    assert not np.allclose(e.nodes, tensegrity.solve(first).nodes)
 
 
 def test_cli_solves_a_large_structure(tmp_path, capsys):
