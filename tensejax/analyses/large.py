@@ -268,22 +268,33 @@ def compliance(t: Large, e: Equilibrium, index: np.ndarray, params: StructurePar
     """dx/df (..., 3n, 3n) of the nodes ``index`` at the equilibria e (:func:`solve`): G K^-1 [G^T; 0], G = dx/dq
     of those nodes, one sparse factorisation per point for every node and direction; NaN unless CONVERGED."""
     m = t.layout
-    shape = e.status.shape
-    n = math.prod(shape)
     cols = (3 * index[:, None] + np.arange(3)).ravel()
     G = m.T[cols]  # (3n, n_q)
-    out = np.full((n, len(cols), len(cols)), np.nan)
-    status = np.asarray(e.status).reshape(n)
+    rhs = np.zeros((m.n_z, len(cols)))
+    rhs[: m.n_q] = G.T.toarray()
+    out = np.full((math.prod(e.status.shape), len(cols), len(cols)), np.nan)
+    for i, _, _, lu in _at_equilibria(t, e, params, loads):
+        out[i] = G @ lu.solve(rhs)[: m.n_q]
+    return out.reshape(e.status.shape + out.shape[1:])
+
+
+def _at_equilibria(t: Large, e: Equilibrium, params: StructureParams, loads):
+    """For each CONVERGED point i of the equilibria ``e`` (their batch flattened) under params and loads broadcast to
+    it: (i, theta, z with the gauge's multipliers, the factorisation of the KKT matrix there)."""
+    shape = e.status.shape
+    n = math.prod(shape)
     flat = lambda a: np.asarray(a).reshape((n,) + np.shape(a)[len(shape) :])  # noqa: E731
-    q, lam, rho, f = flat(e.q), flat(e.lam), flat(e.rho), flat(loads)
+    q, lam, rho, f = flat(e.q), flat(e.lam), flat(e.rho), flat(np.broadcast_to(loads, shape + t.loads.shape))
     P = StructureParams(*(flat(np.broadcast_to(a, shape + np.shape(b))) for a, b in zip(params, t.params, strict=True)))
-    for i in np.flatnonzero(status == Status.CONVERGED):
+    for i in np.flatnonzero(np.asarray(e.status).reshape(n) == Status.CONVERGED):
         theta = _theta(rho[i], StructureParams(*(a[i] for a in P)), f[i])
-        z = np.concatenate([q[i], lam[i], _gauge_multipliers(t, q[i], lam[i], theta)])
-        rhs = np.zeros((m.n_z, len(cols)))
-        rhs[: m.n_q] = G.T.toarray()
-        out[i] = G @ sparse.factor(_Path(t, theta, theta).kkt(z, 0.0), t.ordering).solve(rhs)[: m.n_q]
-    return out.reshape(shape + out.shape[1:])
+        yield i, theta, *_factored(t, q[i], lam[i], theta)
+
+
+def _factored(t: Large, q, lam, theta):
+    """z = (q, lam, the gauge's multipliers) and the factorisation of the KKT matrix there."""
+    z = np.concatenate([q, lam, _gauge_multipliers(t, q, lam, theta)])
+    return z, sparse.factor(_Path(t, theta, theta).kkt(z, 0.0), t.ordering)
 
 
 def _gauge_multipliers(t: Large, q, lam, theta) -> np.ndarray:
@@ -308,11 +319,8 @@ def derivative(t: Large, e: Equilibrium, params: StructureParams, loads, dinputs
     dtheta = (zero[0] if dinputs is None else jnp.asarray(dinputs, dtype=float),
               zero[1] if dparams is None else StructureParams(*(jnp.asarray(a, dtype=float) for a in dparams)),
               zero[2] if dloads is None else jnp.asarray(dloads, dtype=float))  # fmt: skip
-    z = np.concatenate(
-        [np.asarray(e.q), np.asarray(e.lam), _gauge_multipliers(t, np.asarray(e.q), np.asarray(e.lam), theta)]
-    )
-    K = _Path(t, theta, theta).kkt(z, 0.0)
-    dz = sparse.factor(K, t.ordering).solve(-np.asarray(_dF_dtheta(m.data, z, theta, dtheta)))
+    z, lu = _factored(t, np.asarray(e.q), np.asarray(e.lam), theta)
+    dz = lu.solve(-np.asarray(_dF_dtheta(m.data, z, theta, dtheta)))
     dx = np.asarray(m.T @ dz[: m.n_q]).reshape(-1, 3)
     return dz[: m.n_q], dz[m.n_q : m.n_q + len(m.constraints)], dx
 
@@ -337,26 +345,19 @@ def modes(t: Large, e: Equilibrium, params: StructureParams, loads, rods: np.nda
     eigenvalues are 1 / omega^2, the lowest frequencies. Returns omega^2 (..., count) ascending, the mode shapes
     (..., count, n_q) of unit modal mass and whether M is positive definite on q (...)."""
     m = t.layout
-    shape = e.status.shape
-    n = math.prod(shape)
+    n = math.prod(e.status.shape)
     count = min(count, m.n_q - len(m.constraints) - len(m.gauge))
     w2, shapes = np.full((n, count), np.nan), np.full((n, count, m.n_q), np.nan)
     massive = np.ones(n, dtype=bool)
-    flat = lambda a: np.asarray(a).reshape((n,) + np.shape(a)[len(shape) :])  # noqa: E731
-    q, lam, rho, f = flat(e.q), flat(e.lam), flat(e.rho), flat(loads)
-    P = StructureParams(*(flat(np.broadcast_to(a, shape + np.shape(b))) for a, b in zip(params, t.params, strict=True)))
-    status = np.asarray(e.status).reshape(n)
-    for i in np.flatnonzero(status == Status.CONVERGED):
-        p = StructureParams(*(a[i] for a in P))
-        theta = _theta(rho[i], p, f[i])
+    for i, theta, _, lu in _at_equilibria(t, e, params, loads):
         M = mass_matrix(t, _resolved(t, theta[0], theta[1]).mass, rods)
         if np.any(M.diagonal() <= 0):
             massive[i] = False
             continue
-        z = np.concatenate([q[i], lam[i], _gauge_multipliers(t, q[i], lam[i], theta)])
-        theta_k, V = _lowest(sparse.factor(_Path(t, theta, theta).kkt(z, 0.0), t.ordering), M, m.n_q, count)
+        theta_k, V = _lowest(lu, M, m.n_q, count)
         order = np.argsort(-theta_k)
         w2[i], shapes[i] = 1.0 / theta_k[order], V[:, order].T
+    shape = e.status.shape
     return w2.reshape(shape + (count,)), shapes.reshape(shape + shapes.shape[1:]), massive.reshape(shape)
 
 

@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..engine.sparse import negative_pivots
+from ..engine.sparse import ldl, negative_pivots
 from ..models.nodal import node_map, support_basis
 from ..structures import description
 from .tensegrity import Tensegrity
@@ -185,12 +185,10 @@ def _zeros(M: sp.spmatrix, tau: float) -> int | None:
     pivot."""
     counts = []
     for shift in (tau, -tau):
-        K = sp.csc_matrix(M + shift * sp.eye(M.shape[0]))
         try:
-            lu = spla.splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+            counts.append(negative_pivots(ldl(M + shift * sp.eye(M.shape[0]))))
         except RuntimeError:  # a zero pivot
             return None
-        counts.append(negative_pivots(lu))
     return None if None in counts else counts[1] - counts[0]
 
 

@@ -105,6 +105,14 @@ def ordering_of(K: sp.spmatrix) -> str:
     return min(ORDERINGS, key=fill)
 
 
+def ldl(K: sp.spmatrix):
+    """A symmetric factorisation of K that pivots on the diagonal only (SuperLU's symmetric mode, threshold 0, a
+    minimum-degree ordering): an LDL^T of the permuted K for :func:`negative_pivots`. RuntimeError at a zero pivot."""
+    return spla.splu(
+        sp.csc_matrix(K), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
+    )
+
+
 def negative_pivots(lu) -> int | None:
     """The number of negative eigenvalues of K from its factorisation (:func:`factor`), by Sylvester's law of
     inertia: where the rows were permuted as the columns (diagonal pivots only), U = D L^T and the signs of D are
@@ -169,12 +177,12 @@ def stability(problem: Problem, z, t, lu=None) -> tuple[bool, float]:
     if mu_0 < 0:
         return False, mu_0
     negative = negative_pivots(lu)
+    if negative == m:
+        return True, mu_0
     h, a = problem.scales(problem.kkt(z, t))
     if negative is None:
-        K_delta = problem.kkt(z, t, shift_lam=-INERTIA_DELTA * a * a / h)
         try:
-            ldl = spla.splu(K_delta, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
-            negative = negative_pivots(ldl)
+            negative = negative_pivots(ldl(problem.kkt(z, t, shift_lam=-INERTIA_DELTA * a * a / h)))
         except RuntimeError:  # a zero pivot
             pass
     extra = None if negative is None else negative - m
