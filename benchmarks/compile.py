@@ -36,17 +36,18 @@ import json, time
 t0 = time.perf_counter()
 import jax, numpy as np, tensejax
 from tensejax.engine import batch, continuation
-from tensejax.analyses import statics
+from tensejax.analyses import statics, subject
 t1 = time.perf_counter()
 params = tensejax.Params(m=0.02 / 9.81)
-rho, params, loads, _ = statics.broadcast_points(np.full((1, 3), 2.0), "rho", params, None, None)
-opts = statics.solver_options(None)
-args = (rho, params, loads, rho, continuation.option_values(opts, (1,)))
-lowered = batch._program.lower(batch.Point(statics.direct_point), (), args, 1, tuple(jax.devices()))
+rho, params, loads, _ = statics.PUPS3.arguments(np.full((1, 3), 2.0), params, (None, None))
+opts = subject.solver_options(None)
+args = (rho, params, loads, *statics.PUPS3.starts(rho, opts, 1, None), continuation.option_values(opts, (1,)))
+shared = (statics.PUPS3.model,)
+lowered = batch._program.lower(batch.Point(subject.direct_point), shared, args, 1, tuple(jax.devices()))
 t2 = time.perf_counter()
 compiled = lowered.compile()
 t3 = time.perf_counter()
-jax.block_until_ready(compiled((), args))
+jax.block_until_ready(compiled(shared, args))
 t4 = time.perf_counter()
 print(json.dumps({"import_s": t1 - t0, "trace_lower_s": t2 - t1, "xla_compile_s": t3 - t2, "run_s": t4 - t3,
                   "first_call_s": t4 - t1}))

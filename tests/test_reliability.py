@@ -328,7 +328,7 @@ def test_processes_trace_and_compile_one_program_one_at_a_time(tmp_path):
 
 
 def test_describe_names_only_what_another_process_finds_again():
-    from tensejax.analyses.statics import direct_point
+    from tensejax.analyses.subject import direct_point
     from tensejax.engine import cache
     from tensejax.engine.batch import Point
     from tensejax.models.pups3 import MODEL
@@ -337,7 +337,7 @@ def test_describe_names_only_what_another_process_finds_again():
         cache.describe((1, 2.5, "a", None, True))
         == "builtins.tuple(int:1, float:2.5, str:'a', NoneType:None, bool:True)"
     )
-    point = "tensejax.engine.batch.Point(tensejax.analyses.statics.direct_point, builtins.tuple())"
+    point = "tensejax.engine.batch.Point(tensejax.analyses.subject.direct_point, builtins.tuple())"
     assert cache.describe(Point(direct_point)) == point
     kind = cache.describe(MODEL.kind)
     assert kind == cache.describe(MODEL.kind) and "tensejax.models.pups3.energy" in kind

@@ -19,64 +19,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..engine.batch import DEFAULT_CHUNK, Point, broadcast_leaves, jit, map_points
+from ..engine.batch import DEFAULT_CHUNK, broadcast_leaves, jit
 from ..engine.continuation import Options
-from ..engine.equilibrium import detached_unless
-from ..engine.kkt import kkt_matrix
-from ..engine.linalg import jacobi_eigh, linear_solve
-from ..engine.model import Model
+from ..engine.linalg import jacobi_eigh
 from ..engine.solution import Equilibrium, Status
 from ..models import pups3
 from ..models import pups3_closed as closed
 from ..models.pups3 import Params
-from . import statics
+from . import statics, subject
+from .subject import Compliance, blocks
+from .subject import node_response as node_response  # the model-agnostic core, public here (docs/stiffness.md)
 
-
-class Compliance(NamedTuple):
-    """Node-force response at an equilibrium; every field keeps the batch shape.
-
-    full: (..., 9, 9) dc/df with c = (C1, C2, C3) stacked, f the forces on them (Eq. 13).
-    blocks: (..., 3, 3, 3) the 3x3 compliance block C_ii of each node i.
-    equilibrium: the :class:`~tensejax.Equilibrium` it was linearised at.
-    status: (...,) the equilibrium's status; compliance is NaN unless it is ``Status.CONVERGED``.
-    """
-
-    full: jax.Array
-    blocks: jax.Array
-    equilibrium: Equilibrium
-    status: jax.Array
-
-
-# --- the engine part: any model, any node map ----------------------------------------------------
-
-
-def node_response(model: Model, node_map, q, lam, u, params, loads) -> jax.Array:
-    """dc/df = G J^{-1} [G^T; 0] at one equilibrium (q, lam) of ``model`` under (u, params, loads).
-
-    ``node_map(q, u) -> (n_c,)`` gives the loaded node coordinates c whose conjugate forces f enter
-    the energy as ``-f^T c``. Differentiable in every argument (through J and G), forward and reverse
-    (:func:`~tensejax.engine.linalg.linear_solve`, no LAPACK call: batchable and shardable).
-    """
-    _, J = kkt_matrix(model, False, jnp.concatenate([q, lam]), (u, params, loads))
-    G = jax.jacfwd(node_map)(q, u)
-    rhs = jnp.concatenate([G.T, jnp.zeros((model.n_constraints, G.shape[0]))])
-    return G @ linear_solve(J, rhs)[: model.n_q]
-
-
-def pups3_nodes(q, rho) -> jax.Array:
-    """The effector nodes C1, C2, C3 of the 3-PUPS (Eq. 4), stacked as (9,)."""
-    return pups3.nodes(q, rho)[1].reshape(-1)
-
-
-def _blocks(full):
-    n = full.shape[-1] // 3
-    return jnp.stack([full[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(n)], axis=-3)
-
-
-def _response(q, lam, rho, params, loads, ok):
-    """The 3-PUPS node response at one equilibrium; NaN (and no derivative) unless ``ok``."""
-    full = node_response(pups3.MODEL, pups3_nodes, q, lam, rho, *detached_unless(ok, (params, loads)))
-    return jnp.where(ok, full, jnp.nan)
+#: the 3-PUPS's effector nodes C1, C2, C3 among its nodes (:data:`tensejax.models.pups3.NODES`): the nodes whose
+#: compliance Sec. 3.4 asks for
+C_NODES = tuple(pups3.NODES.index(f"C{i}") for i in (1, 2, 3))
 
 
 def compliance_at(
@@ -84,11 +40,9 @@ def compliance_at(
 ) -> Compliance:
     """Compliance at equilibria already solved (by ``tensejax.solve`` or ``tensejax.inverse``) under
     the same params and loads; points whose status is not CONVERGED get NaN."""
-    rho, params, loads, _ = statics.broadcast_points(equilibrium.rho, "rho", params, forces, tripod)
-    ok = equilibrium.status == Status.CONVERGED
-    args = (equilibrium.q, equilibrium.lam, rho, params, loads, ok)
-    full = map_points(Point(_response), args, ok.shape, chunk)
-    return Compliance(full=full, blocks=_blocks(full), equilibrium=equilibrium, status=equilibrium.status)
+    rho, p, f, shape = statics.PUPS3.arguments(equilibrium.rho, params, (forces, tripod))
+    full = subject.responses(statics.PUPS3, equilibrium, C_NODES, p, f, shape, chunk)
+    return Compliance(full=full, blocks=blocks(full), equilibrium=equilibrium, status=equilibrium.status)
 
 
 def compliance(
@@ -97,13 +51,12 @@ def compliance(
     """Exact compliance of the 3-PUPS at the equilibria for actuator lengths ``rho`` (..., 3), under
     gravity and the given loads (forces (..., 3, 3) on C1..C3, tripod (..., 3)).
 
-    Linearisation of the KKT system (Eq. 14) at each equilibrium: one factorisation of J per point,
-    9 right-hand sides. Differentiable w.r.t. rho, every Params leaf and the loads (through the
-    implicit equilibrium and through J).
+    Linearisation of the KKT system (Eq. 14) at each equilibrium (:func:`tensejax.analyses.subject.compliance`):
+    one factorisation of J per point, 9 right-hand sides. Differentiable w.r.t. rho, every Params leaf and the
+    loads (through the implicit equilibrium and through J).
     """
-    rho, params, loads, _ = statics.broadcast_points(rho, "rho", params, forces, tripod)
-    eq = statics.solve(rho, params, forces=loads.forces, tripod=loads.tripod, options=options)
-    return compliance_at(eq, params, forces=loads.forces, tripod=loads.tripod)
+    opts = subject.solver_options(options)
+    return subject.compliance(statics.PUPS3, C_NODES, rho, params, (forces, tripod), opts)
 
 
 # --- stiffness from compliance --------------------------------------------------------------------
@@ -191,7 +144,7 @@ def fd_stiffness(
     failed = eq.status != Status.CONVERGED
     status = jnp.where(jnp.any(failed, axis=-1), jnp.max(eq.status, axis=-1), Status.CONVERGED).astype(jnp.int32)
     base = jax.tree.map(lambda a: a[len(shape) * (slice(None),) + (0,)], eq)
-    return Compliance(full=full, blocks=_blocks(full), equilibrium=base, status=status)
+    return Compliance(full=full, blocks=blocks(full), equilibrium=base, status=status)
 
 
 # --- all directions at one configuration (Fig. 7) -------------------------------------------------

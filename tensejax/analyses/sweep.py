@@ -34,11 +34,9 @@ import jax
 import numpy as np
 
 from ..engine.batch import DEFAULT_CHUNK as VMAP_CHUNK
-from ..engine.batch import Point
-from ..engine.continuation import map_solves
 from ..engine.solution import Status
 from ..models.pups3 import Params
-from . import statics
+from . import statics, subject
 from .store import (
     barrier,
     chunk_count,
@@ -127,14 +125,13 @@ def pups3(params=None, *, forces=None, tripod=None, options=None, criterion: str
     tripod = np.zeros(3) if tripod is None else np.asarray(tripod, dtype=float)
     if forces.shape != (3, 3) or tripod.shape != (3,) or not np.all(np.isfinite(np.r_[forces.ravel(), tripod])):
         raise ValueError(f"a sweep takes finite forces (3, 3) and tripod (3,), got {forces.shape} and {tripod.shape}")
-    opts = statics.solver_options(options, criterion=criterion)
+    opts = subject.solver_options(options, criterion=criterion)
 
     def solve(points: np.ndarray):
         # tensejax.solve's chunk program (a chunk of the sweep runs as its chunks of 256 points, the last
         # padded), on this process's devices only (under jax.distributed, jax.devices() lists every process's)
-        rho, p, loads, shape = statics.broadcast_points(points, "rho", params, forces, tripod)
-        direct = Point(statics.direct_point)
-        return map_solves(direct, (rho, p, loads, rho), shape, VMAP_CHUNK, opts, statics.status_of, jax.local_devices())
+        rho, p, loads, shape = statics.PUPS3.arguments(points, params, (forces, tripod))
+        return subject.solved(statics.PUPS3, rho, p, loads, shape, opts, VMAP_CHUNK, devices=jax.local_devices())
 
     config = {
         "solver": "tensejax.solve (3-PUPS direct problem)",

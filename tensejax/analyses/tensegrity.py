@@ -30,8 +30,7 @@ from ..engine.batch import (
     map_points,
     memory_available,
 )
-from ..engine.continuation import Options, from_values, map_solves, option_values
-from ..engine.equilibrium import detached_unless, solve_direct, solve_inverse
+from ..engine.continuation import Options, from_values, option_values
 from ..engine.kkt import actuator_force, kkt_residual, reduced_hessian_min_eig
 from ..engine.model import Model
 from ..engine.relax import relax
@@ -39,17 +38,23 @@ from ..engine.solution import Equilibrium, Status
 from ..models import nodal
 from ..models.nodal import StructureParams
 from ..structures import description
-from . import large
-from .statics import cut_path, equilibrium_start, finish, followed, padded_path, solver_options, track_path
-from .stiffness import Compliance, node_response
+from . import large, subject
+from .subject import Compliance, Subject, equilibrium_start, finish, solver_options
+
+ANCHOR_SPACING = 0.0625
+"""Default spacing of the anchor lattice of :func:`starts`, relative to each reference input."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class Tensegrity:
+class Tensegrity(Subject):
     """A structure ready for analysis: its layout in its size bucket (:class:`~tensejax.models.nodal.Bucket`),
     its engine model (the bucket's kind and the structure's arrays, the reference equilibrium among them) and
     the reference equilibrium ``z_ref = (q, lambda)`` at the described inputs, parameters and loads, in the
-    structure's own coordinates and constraints (``status`` says whether it was found)."""
+    structure's own coordinates and constraints (``status`` says whether it was found). As a
+    :class:`~tensejax.analyses.subject.Subject`: inputs (..., n_inputs) or a dict name -> value(s), params a
+    :class:`StructureParams` (None: the described ones), node loads (..., N, 3) or a dict node -> force (None: the
+    described ones), all padded to the bucket; each point started at the anchor of its inputs (:func:`starts`),
+    the inverse problem from the reference's output."""
 
     structure: description.Structure
     layout: nodal.Layout
@@ -72,9 +77,43 @@ class Tensegrity:
         return np.asarray(nodal.positions(d, d.q_ref))[: len(self.structure.node_names)]
 
     @property
-    def x_ref(self) -> jax.Array:
+    def x_ref(self) -> np.ndarray:
+        """The output point (3,) of the reference equilibrium."""
         d = self.model.data
-        return nodal.output(d, d.q_ref, self.inputs, d.params_ref)
+        x = np.asarray(d.positions) + (np.asarray(d.T) @ np.asarray(d.q_ref)).reshape(-1, 3)
+        return np.asarray(d.output) @ x
+
+    default_rule = ANCHOR_SPACING
+
+    def arguments(self, target, params, loads, inverse: bool = False):
+        if inverse:
+            target = output_targets(self, target)
+        else:
+            target = inputs_of(self, target)
+        u, p, f, shape = broadcast(self, target, params, node_loads(self, loads))
+        return u, self.layout.pad_params(p), self.layout.pad_loads(f), shape
+
+    def path(self, path):
+        return inputs_of(self, path)
+
+    def starts(self, u, opts: Options, chunk: int, rule):
+        return starts(self, u, opts, chunk, rule)
+
+    def inverse_starts(self, x):
+        return broadcast_to(self.x_ref, x.shape)
+
+    def given_start(self, e: Equilibrium, shape, ok: bool = False):
+        u0, q0, lam0 = equilibrium_start(e, ok)
+        lay = self.layout
+        return (broadcast_to(jnp.asarray(u0, dtype=float), shape + (len(self.inputs),)),
+                broadcast_to(lay.pad_q(q0), shape + (lay.bucket.coordinates,)),
+                broadcast_to(lay.pad_lam(lam0), shape + (lay.bucket.constraints,)))  # fmt: skip
+
+    def result(self, e: Equilibrium) -> Equilibrium:
+        return _result(self, e)
+
+    def chunk(self, chunk: int) -> int:
+        return chunk_of(self, chunk)
 
 
 StructureEquilibrium = Equilibrium
@@ -234,51 +273,9 @@ def chunk_of(t: Tensegrity, chunk: int) -> int:
     return max(c for c in (1, *SMALL_CHUNKS) if c == 1 or c * need <= budget)
 
 
-def _point(inverse, model, target, p, f, u0, q0, values):
-    """One point's equilibrium (padded to the bucket); the direct problem starts from the equilibrium q0 of
-    the reference problem at inputs u0 (:func:`starts`), the inverse one from the reference's output."""
-    opts, d = from_values(values), model.data
-    if inverse:
-        return solve_inverse(model, target, p, f, opts, x_start=nodal.output(d, d.q_ref, d.u_ref, d.params_ref))
-    return solve_direct(model, target, p, f, opts, u_start=u0, q_start=q0)
-
-
-def _point_from(model, target, p, f, u0, q0, lam0, values):
-    """One point from a given equilibrium (q0, lam0) at inputs u0 under the same params and loads (padded)."""
-    return solve_direct(model, target, p, f, from_values(values), u0, q0, lam0)
-
-
-def _track_point(model, path, p, f, u0, q0, lam0, values):
-    return track_path(model, path, p, f, u0, q0, lam0, values)
-
-
-def _given_start(t: Tensegrity, start: Equilibrium, shape, ok: bool = False):
-    """(u0, q0, lam0), padded and broadcast to ``shape``, of a start given as an equilibrium of ``t``
-    (:func:`~tensejax.analyses.statics.equilibrium_start`: a failed one refused unless ``ok``)."""
-    u0, q0, lam0 = equilibrium_start(start, ok)
-    lay = t.layout
-    return (broadcast_to(jnp.asarray(u0, dtype=float), shape + (len(t.inputs),)),
-            broadcast_to(lay.pad_q(q0), shape + (lay.bucket.coordinates,)),
-            broadcast_to(lay.pad_lam(lam0), shape + (lay.bucket.constraints,)))  # fmt: skip
-
-
-def _batched(t: Tensegrity, target, params, loads, opts, chunk, inverse, start=None):
-    """The structure's solves at ``target`` (inputs, or outputs with ``inverse``) under the user's params and
-    node loads, in the model's padded form (:func:`_result` reads them)."""
-    shape = target.shape[:-1]
-    u0, q0 = _reference_starts(t, shape) if start is None else start
-    args = (target, t.layout.pad_params(params), t.layout.pad_loads(loads), u0, q0)
-    point = Point(_point, (inverse,))
-    return map_solves(point, args, shape, chunk_of(t, chunk), opts, lambda e: e.status, shared=(t.model,))
-
-
 def _reference_starts(t: Tensegrity, shape):
     q = t.model.data.q_ref
     return broadcast_to(t.inputs, shape + t.inputs.shape), broadcast_to(q, shape + q.shape)
-
-
-ANCHOR_SPACING = 0.0625
-"""Default spacing of the anchor lattice of :func:`starts`, relative to each reference input."""
 
 
 def starts(t: Tensegrity, u, opts: Options, chunk: int = DEFAULT_CHUNK, spacing: float | None = ANCHOR_SPACING):
@@ -317,7 +314,7 @@ def starts(t: Tensegrity, u, opts: Options, chunk: int = DEFAULT_CHUNK, spacing:
     # a lone anchor runs twice, so that the anchors of every structure of a bucket share one (16-lane) program
     # whatever their count (a single point has a program of its own, batch.SMALL_CHUNKS)
     on_device = jax.device_put(np.repeat(at, 2, axis=0) if len(at) == 1 else at)
-    e = _batched(t, on_device, *broadcast(t, on_device, None, t.loads)[1:3], opts, chunk, False)
+    e = subject.solved(t, *t.arguments(on_device, None, None), opts, chunk, rule=None)
     e = jax.tree.map(lambda a: np.asarray(a)[: len(at)], e)
     found = (np.asarray(e.status) == Status.CONVERGED)[:, None]
     table_u = np.broadcast_to(ref, nodes.shape).copy()
@@ -326,13 +323,6 @@ def starts(t: Tensegrity, u, opts: Options, chunk: int = DEFAULT_CHUNK, spacing:
     table_q[far] = np.where(found, np.asarray(e.q), table_q[far])
     which = which.reshape(-1)
     return jax.device_put((table_u[which].reshape(u0.shape), table_q[which].reshape(q0.shape)))
-
-
-def _response(model, nodes, q, lam, u, p, f, ok):
-    """The compliance of ``nodes`` (node indices; 3n x 3n, :func:`tensejax.stiffness.node_response`) at one
-    equilibrium (q, lam); NaN (and no derivative) unless ``ok``."""
-    node_map = lambda q, u: nodal.positions(model.data, q)[nodes].reshape(-1)  # noqa: E731
-    return jnp.where(ok, node_response(model, node_map, q, lam, u, *detached_unless(ok, (p, f))), jnp.nan)
 
 
 #: a structure free to move rigidly is UNBALANCED where its gauge holds it with more than this fraction of its
@@ -389,20 +379,15 @@ def solve(
     a status per point. Each point's continuation starts from the anchor of its inputs
     (:func:`starts`, ``anchor_spacing``), or, with ``start`` (an :class:`Equilibrium` of a previous solve under the
     same params and loads), from it along the inputs alone (tracking). Differentiable (forward and reverse) in
-    inputs, every params leaf and loads."""
+    inputs, every params leaf and loads (:func:`tensejax.analyses.subject.solve`)."""
     require_reference(t)
-    u, params, loads, shape = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
     opts = solver_options(options, criterion=criterion, tol=tol)
     if isinstance(t, large.Large):
         if start is not None:
             dense_only(t, "solve(start=...)")
+        u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
         return finish(large.solve(t, u, params, loads, opts), throw)
-    if isinstance(start, Equilibrium):
-        args = (u, t.layout.pad_params(params), t.layout.pad_loads(loads), *_given_start(t, start, shape))
-        e = map_solves(Point(_point_from), args, shape, chunk_of(t, chunk), opts, lambda e: e.status, shared=(t.model,))
-        return finish(_result(t, e), throw)
-    e = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk, anchor_spacing))
-    return finish(_result(t, e), throw)
+    return subject.solve(t, inputs, params, loads, opts, chunk=chunk, rule=anchor_spacing, start=start, throw=throw)
 
 
 def track(
@@ -417,32 +402,29 @@ def track(
     options: Options | None = None,
 ) -> Equilibrium:
     """Equilibria of structure ``t`` along a path of inputs ``path`` (..., T, n_inputs), or a dict name -> values
-    (..., T), step by step as :func:`tensejax.track`: each point from the last, the first by :func:`solve` or from
-    ``start`` (an equilibrium under the same params and loads); the path is not followed past a point that fails.
-    One compiled program for the whole path; differentiable like :func:`solve`."""
+    (..., T), step by step as :func:`tensejax.track` (:func:`tensejax.analyses.subject.track`): each point from the
+    last, the first by :func:`solve` or from ``start`` (an equilibrium under the same params and loads); the path
+    is not followed past a point that fails. One compiled program for the whole path; differentiable like
+    :func:`solve`."""
     dense_only(t, "track")
     require_reference(t)
-    u = inputs_of(t, path)
-    if u.ndim < 2 or u.shape[-2] == 0:
-        raise ValueError(f"path must have shape (..., T, {len(t.inputs)}) with T >= 1, got {u.shape}")
-    u, params, loads, shape = broadcast(t, u, params, node_loads(t, loads))
-    opts = solver_options(options, criterion=criterion, tol=tol)
-    base = shape[:-1]  # the paths' batch shape (the last axis of ``shape`` is the path's)
-    along = (slice(None),) * len(base) + (0,)  # params and loads are one per path
-    p, f = jax.tree.map(lambda a: a[along], params), loads[along]
-    first = None
-    if start is None:
-        first = solve(t, u[..., 0, :], params=p, loads=f, options=opts)
-        start, u = first, u[..., 1:, :]
-        if not u.shape[-2]:
-            return jax.tree.map(lambda a: jnp.expand_dims(a, len(base)), first)
-    u0, q0, lam0 = _given_start(t, start, base, ok=first is not None)
-    steps = u.shape[-2]
-    args = (padded_path(u, len(base)), t.layout.pad_params(p), t.layout.pad_loads(f), u0, q0, lam0,
-            option_values(opts, base))  # fmt: skip
-    rest = map_points(Point(_track_point), args, base, 1, shared=(t.model,))  # a path a lane, as tj.track
-    rest = _result(t, cut_path(rest, len(base), steps))
-    return finish(rest if first is None else followed(first, rest), False)
+    return subject.track(t, path, params, loads, solver_options(options, criterion=criterion, tol=tol), start=start)
+
+
+def output_targets(t: Tensegrity, x) -> jax.Array:
+    """Output points (..., 3) of inverse statics, checked: the structure must name an output and have as many
+    inputs as output coordinates (3)."""
+    if not t.structure.output:
+        raise ValueError(f"inverse statics needs an output: structure {t.structure.name!r} names no 'output' node")
+    if len(t.structure.inputs) != 3:
+        raise ValueError(
+            f"inverse statics needs 3 inputs (one per output coordinate); {t.structure.name!r} has "
+            f"{len(t.structure.inputs)}"
+        )
+    x = jnp.asarray(x, dtype=float)
+    if x.ndim == 0 or x.shape[-1] != 3:
+        raise ValueError(f"x must have shape (..., 3), got {x.shape}")
+    return x
 
 
 def inverse(
@@ -462,23 +444,12 @@ def inverse(
     as many inputs as output coordinates (3)."""
     dense_only(t, "inverse statics")
     require_reference(t)
-    if not t.structure.output:
-        raise ValueError(f"inverse statics needs an output: structure {t.structure.name!r} names no 'output' node")
-    if len(t.structure.inputs) != 3:
-        raise ValueError(
-            f"inverse statics needs 3 inputs (one per output coordinate); {t.structure.name!r} has "
-            f"{len(t.structure.inputs)}"
-        )
-    x = jnp.asarray(x, dtype=float)
-    if x.ndim == 0 or x.shape[-1] != 3:
-        raise ValueError(f"x must have shape (..., 3), got {x.shape}")
-    x, params, loads, _ = broadcast(t, x, params, node_loads(t, loads))
-    e = _batched(t, x, params, loads, solver_options(options, criterion=criterion, tol=tol), chunk, True)
-    return finish(_result(t, e), throw)
+    opts = solver_options(options, criterion=criterion, tol=tol)
+    return subject.inverse(t, x, params, loads, opts, chunk=chunk, throw=throw)
 
 
 NodeCompliance = Compliance
-"""A structure's compliance is a :class:`~tensejax.analyses.stiffness.Compliance` (the name kept): ``full``
+"""A structure's compliance is a :class:`~tensejax.analyses.subject.Compliance` (the name kept): ``full``
 (..., 3n, 3n) = dx/df of the n requested nodes stacked, ``blocks`` (..., n, 3, 3) each node's own block, NaN
 unless the equilibrium's ``status`` (...,) is CONVERGED."""
 
@@ -495,25 +466,18 @@ def compliance(
 ) -> NodeCompliance:
     """Exact compliance at ``nodes`` (a node name or a list of them) of the equilibria at ``inputs``
     (as :func:`solve`): G J^-1 [G^T; 0] with J the KKT matrix and G = dx_nodes/dq, one factorisation
-    per point for every node and direction, as the 3-PUPS's (Sec. 3.4). Stiffness along a unit
-    direction d at node i is 1 / (d^T C_ii d)."""
+    per point for every node and direction, as the 3-PUPS's (Sec. 3.4, :func:`tensejax.analyses.subject.compliance`).
+    Stiffness along a unit direction d at node i is 1 / (d^T C_ii d)."""
     require_reference(t)
     names = [nodes] if isinstance(nodes, str) else list(nodes)
     index = np.array([t.structure.node(n) for n in names], dtype=np.int32)
-    u, params, loads, shape = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
     opts = solver_options(options)
     if isinstance(t, large.Large):
+        u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
         e = large.solve(t, u, params, loads, opts)
         c = jnp.asarray(large.compliance(t, e, index, params, loads))
-        blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)
-        return Compliance(c, blocks, e, e.status)
-    # the structure's solve program, then one small program for the response (none of the continuation)
-    e = _batched(t, u, params, loads, opts, chunk, False, starts(t, u, opts, chunk))
-    padded = (t.layout.pad_params(params), t.layout.pad_loads(loads))
-    args = (e.q, e.lam, e.rho, *padded, e.status == Status.CONVERGED)
-    c = map_points(Point(_response), args, shape, chunk_of(t, chunk), shared=(t.model, index))
-    blocks = jnp.stack([c[..., 3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(index))], axis=-3)
-    return Compliance(c, blocks, _result(t, e), e.status)
+        return Compliance(c, subject.blocks(c), e, e.status)
+    return subject.compliance(t, index, inputs, params, loads, opts, chunk=chunk)
 
 
 def reactions(t: Tensegrity, e: Equilibrium, *, params: StructureParams | None = None, loads=None) -> jax.Array:

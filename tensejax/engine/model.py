@@ -49,6 +49,7 @@ class Kind:
         compressed actuators (dEta/du > 0) for the 3-PUPS.
     padded(data) -> (n_q,) float or None: 1 for the coordinates that only pad the model to its size (their
         energy is q^2 / 2 and no load acts on them), read by the eigenvalue tests; None for a model without.
+    nodes(data, q, u) -> (N, 3): every node's position, the points whose compliance an analysis asks for.
     """
 
     name: str
@@ -63,6 +64,7 @@ class Kind:
     describe: Callable
     admissible: Callable
     padded: Callable | None = None
+    nodes: Callable | None = None
 
     def __repr__(self) -> str:
         return f"Kind({self.name}, n_q={self.n_q}, n_constraints={self.n_constraints})"
@@ -115,6 +117,9 @@ class Model:
 
     def admissible(self, lam, actuator_force):
         return self.kind.admissible(self.data, lam, actuator_force)
+
+    def nodes(self, q, u):
+        return self.kind.nodes(self.data, q, u)
 
     def padded(self):
         return None if self.kind.padded is None else self.kind.padded(self.data)

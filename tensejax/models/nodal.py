@@ -537,6 +537,10 @@ def _describe(d: Data, q, lam, u, params, actuator_force) -> Description:
     )
 
 
+def _nodes(d: Data, q, u):
+    return positions(d, q)
+
+
 def _padded(d: Data):
     return d.padded
 
@@ -558,6 +562,7 @@ def kind(bucket: Bucket) -> Kind:
         describe=_describe,
         admissible=admissible,
         padded=_padded,
+        nodes=_nodes,
     )
 
 

@@ -186,6 +186,15 @@ MEMBERS = (
 )
 
 
+#: the 3-PUPS's nodes in the order of :func:`node_positions`: the base nodes A_i, then the effector nodes C_i
+NODES = ("A1", "A2", "A3", "C1", "C2", "C3")
+
+
+def node_positions(q: jax.Array, rho: jax.Array) -> jax.Array:
+    """The nodes (6, 3) in the order of :data:`NODES` (Eqs. 2, 4)."""
+    return jnp.concatenate(nodes(q, rho))
+
+
 def describe(q: jax.Array, lam: jax.Array, rho: jax.Array, params: Params, actuator_force: jax.Array) -> Description:
     """Quantities a user reads off an equilibrium: nodes, cable tensions 2 lambda_i L (Eq. 40 gives
     sqrt(3)KL/3 unloaded), spring lengths (Eq. 12), and every member's length and force in the order of
@@ -223,5 +232,6 @@ MODEL = Model(
         reference=dataless(reference),
         describe=dataless(describe),
         admissible=dataless(admissible),
+        nodes=dataless(node_positions),
     )
 )
