@@ -24,16 +24,17 @@ PROGRAM = """
 import json, sys
 import jax, numpy as np
 from tensejax import structure, tensegrity
+from tensejax.analyses import subject
 from tensejax.engine import batch, continuation
 m = int(sys.argv[1])
 t = tensegrity.prepare(structure.net(m, m), solver="dense")  # the dense engine's memory
 out = {"free_coordinates": t.layout.n_q, "kkt_unknowns": t.model.n_q + t.model.n_constraints, "bucket": list(t.bucket)}
 for chunk in (1, 256):
-    u0, q0 = tensegrity._reference_starts(t, (chunk,))
-    _, params, loads, _ = tensegrity.broadcast(t, u0, None, np.broadcast_to(t.loads, (chunk,) + t.loads.shape))
-    args = (u0, t.layout.pad_params(params), t.layout.pad_loads(loads), u0, q0,
+    u0 = np.broadcast_to(np.asarray(t.inputs), (chunk, len(t.inputs)))
+    u0, params, loads, _ = t.arguments(u0, None, np.broadcast_to(t.loads, (chunk,) + t.loads.shape))
+    args = (u0, params, loads, *t.starts(u0, continuation.Options(), chunk, None),
             continuation.option_values(continuation.Options(), (chunk,)))
-    point = batch.Point(tensegrity._point, (False,))
+    point = batch.Point(subject.direct_point)
     compiled = batch._program.lower(point, (t.model,), args, chunk, tuple(jax.devices())).compile()
     out[f"temp_bytes_{chunk}"] = compiled.memory_analysis().temp_size_in_bytes
 print(json.dumps(out))

@@ -30,6 +30,7 @@ from ..engine.solution import Equilibrium, Status
 from ..models import members
 from ..models.nodal import StructureParams
 from ..structures import description
+from .described import Described
 
 #: ``solver="auto"`` takes the sparse path for structures whose KKT system (coordinates and constraints, padded
 #: to the dense engine's bucket) has more unknowns than this (benchmarks/README.md, "Large structures")
@@ -37,10 +38,12 @@ SPARSE_ABOVE = 384
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class Large:
+class Large(Described):
     """A large structure ready for analysis: its member-by-member form (``layout``: the
     :class:`~tensejax.models.members.Sparse`), its KKT sparsity, the described params, loads and inputs, and the
-    reference equilibrium ``z_ref = (q, lambda)`` (lambda without the gauge's) with its status."""
+    reference equilibrium ``z_ref = (q, lambda)`` (lambda without the gauge's) with its status. As a
+    :class:`~tensejax.analyses.subject.Subject` it takes the arguments of a dense structure and solves them with
+    the sparse solver (:func:`solve`), on the host."""
 
     structure: description.Structure
     layout: members.Sparse
@@ -66,6 +69,22 @@ class Large:
     @property
     def x_ref(self) -> jax.Array:
         return members.output(self.layout.data, jnp.asarray(self.z[: self.layout.n_q]))
+
+    def solved(self, u, p, f, shape, opts: Options, chunk: int, rule=..., start=None, devices=None) -> Equilibrium:
+        if start is not None:
+            raise unavailable(self, "solve(start=...)")
+        return solve(self, u, p, f, opts)
+
+    def responses(self, e: Equilibrium, nodes, p, f, shape, chunk: int = 0) -> jax.Array:
+        return jnp.asarray(compliance(self, e, np.asarray(nodes), p, f))
+
+
+def unavailable(t: Large, what: str) -> ValueError:
+    """The one-line error for an analysis that the sparse path does not have."""
+    return ValueError(
+        f"{what} is not available on the sparse solver (structure {t.structure.name!r}); prepare it with "
+        "solver='dense' if it fits in memory"
+    )
 
 
 # --- compiled programs: the structure's arrays are arguments, so every structure of the same sizes shares them
@@ -241,7 +260,7 @@ def _fields(t: Large, z, theta, status, iterations, residual, load_factor, lu, s
 
 def solve(t: Large, u, params: StructureParams, loads, opts: Options, progress=None) -> Equilibrium:
     """The equilibria at inputs u (..., n_inputs) under params and loads broadcast to the same batch shape
-    (:func:`tensejax.tensegrity.broadcast`), point by point."""
+    (:meth:`~tensejax.analyses.described.Described.arguments`), point by point."""
     if any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves((u, params, loads))):
         raise ValueError(
             "the sparse solver runs on the host: jax.jit, grad and vmap do not go through it; differentiate with "

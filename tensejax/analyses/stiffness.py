@@ -41,7 +41,7 @@ def compliance_at(
     """Compliance at equilibria already solved (by ``tensejax.solve`` or ``tensejax.inverse``) under
     the same params and loads; points whose status is not CONVERGED get NaN."""
     rho, p, f, shape = statics.PUPS3.arguments(equilibrium.rho, params, (forces, tripod))
-    full = subject.responses(statics.PUPS3, equilibrium, C_NODES, p, f, shape, chunk)
+    full = statics.PUPS3.responses(equilibrium, C_NODES, p, f, shape, chunk)
     return Compliance(full=full, blocks=blocks(full), equilibrium=equilibrium, status=equilibrium.status)
 
 

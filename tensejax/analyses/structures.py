@@ -16,6 +16,7 @@ from ..engine.model import Model
 from ..engine.solution import Status
 from ..models import nodal
 from . import large, loads, tensegrity, vibrations
+from .described import inputs_of
 from .tensegrity import Tensegrity
 
 
@@ -48,7 +49,7 @@ def allowable_forces(
             "not self-balanced, so it has no allowable set of forces; support it"
         )
     v1, v2, d = loads.direction_grid(v1, v2, n_v1, n_v2)
-    u = np.broadcast_to(np.asarray(tensegrity.inputs_of(t, inputs)), (len(d), len(t.inputs)))
+    u = np.broadcast_to(np.asarray(inputs_of(t, inputs)), (len(d), len(t.inputs)))
     f = np.broadcast_to(np.asarray(t.loads), (len(d),) + t.loads.shape).copy()
     f[:, k] += f_max * d
     opts = loads.continuation_options(criterion, f_max, resolution)
@@ -80,9 +81,9 @@ def workspace_map(t: Tensegrity, axes: dict, *, params=None, loads=None, criteri
     return WorkspaceMap(values, e, np.asarray(e.status) == Status.CONVERGED)
 
 
-def _modes(model, q, lam, u, p, f, rods):
-    mass = lambda q, u, p: nodal.mass_matrix(model.data, u, p, rods)  # noqa: E731
-    return vibrations.natural_modes(model, mass, q, lam, u, p, f)
+def _mass(model, q, u, p, rods):
+    """The nodal model's mass matrix: node masses and, with ``rods``, members as uniform thin rods."""
+    return nodal.mass_matrix(model.data, u, p, rods)
 
 
 def _free_modes(model, centre, combos, rows, q, lam, u, p, f, rods):
@@ -97,7 +98,8 @@ def _free_modes(model, centre, combos, rows, q, lam, u, p, f, rods):
     ortho = (M @ S).T
     ortho = ortho / jnp.linalg.norm(ortho, axis=1, keepdims=True)
     linear = d.linear * (1.0 - jnp.sum(rows, axis=1))[:, None] + rows @ ortho
-    w2, shapes = _modes(Model(model.kind, d._replace(linear=linear)), q, lam, u, p, f, rods)
+    mass = lambda q, u, p: M  # noqa: E731  (constant: the coordinates are linear in q)
+    w2, shapes = vibrations.natural_modes(Model(model.kind, d._replace(linear=linear)), mass, q, lam, u, p, f)
     g, Q = eigh(S.T @ M @ S)
     rigid = (S @ Q / jnp.sqrt(g)).T
     return jnp.concatenate([jnp.zeros(len(g)), w2]), jnp.concatenate([rigid, shapes])
@@ -131,23 +133,24 @@ def modes(
     rods[: len(t.structure.members)] = _rod_masses(t, rod_masses)
     eq = tensegrity.solve(t, inputs, params=params, loads=loads, criterion=criterion)
     e = eq.equilibrium
-    u, p, f, shape = tensegrity.broadcast(t, e.rho, params, tensegrity.node_loads(t, loads))
+    _, p, f, shape = t.arguments(e.rho, params, loads)
     lay = t.layout
+    padded = e._replace(q=lay.pad_q(e.q), lam=lay.pad_lam(e.lam))
     rods = np.broadcast_to(rods, shape + rods.shape)
-    args = (lay.pad_q(e.q), lay.pad_lam(e.lam), e.rho, lay.pad_params(p), lay.pad_loads(f), rods)
-    chunk, r = tensegrity.chunk_of(t, DEFAULT_CHUNK), len(lay.gauge)
+    r = len(lay.gauge)
     if r:
         rows = np.zeros((t.bucket.constraints, r))
         rows[np.arange(lay.pinned, lay.first), np.arange(r)] = 1.0
         shared = (t.model, t.structure.positions.mean(axis=0), lay.combos, rows)
-        w2, shapes = map_points(Point(_free_modes), args, shape, chunk, shared=shared)
+        args = (padded.q, padded.lam, e.rho, p, f, rods)
+        w2, shapes = map_points(Point(_free_modes), args, shape, t.chunk(DEFAULT_CHUNK), shared=shared)
     else:
-        w2, shapes = map_points(Point(_modes), args, shape, chunk, shared=(t.model,))
+        w2, shapes = vibrations.frequencies(t, _mass, padded, p, f, rods, shape)
     k = lay.n_q - len(lay.constraints)  # the structure's own modes come first (its rigid motions before them)
     k = min(k, count or k)
     w2, shapes = w2[..., :k], shapes[..., :k, lay.coordinates]
     rigid = np.arange(k) < r
-    return _modes_result(e, w2, shapes, jnp.all(jnp.isfinite(w2), axis=-1), rigid)
+    return vibrations.modes_result(e, w2, shapes, jnp.all(jnp.isfinite(w2), axis=-1), rigid)
 
 
 #: the modes the sparse solver computes when ``count`` is not given
@@ -168,24 +171,7 @@ def _large_modes(t, inputs, params, loads, rod_masses, criterion, count):
         tensegrity.dense_only(t, "modes of a structure free to move rigidly")
     rods = _rod_masses(t, rod_masses)
     e = tensegrity.solve(t, inputs, params=params, loads=loads, criterion=criterion)
-    _, p, f, _ = tensegrity.broadcast(t, e.rho, params, tensegrity.node_loads(t, loads))
+    _, p, f, _ = t.arguments(e.rho, params, loads)
     w2, shapes, massive = large.modes(t, e, p, f, rods, count)
-    return _modes_result(e, jnp.asarray(w2), jnp.asarray(shapes), jnp.asarray(massive), np.zeros(w2.shape[-1], bool))
-
-
-def _modes_result(e, w2, shapes, massive, rigid) -> vibrations.Modes:
-    """Modes from omega^2 and shapes: NaN where the equilibrium failed or M is not positive definite (INVALID_INPUT),
-    UNSTABLE where an elastic omega^2 is not positive."""
-    ok = e.status == Status.CONVERGED
-    stable = ok & massive & jnp.all((w2 > 0) | rigid, axis=-1)
-    omega = jnp.where(stable[..., None], jnp.sqrt(jnp.where(stable[..., None], w2, 1.0)), jnp.nan)
-    status = jnp.where(ok & ~massive, Status.INVALID_INPUT, jnp.where(ok & ~stable, Status.UNSTABLE, e.status))
-    return vibrations.Modes(
-        jnp.where(ok[..., None], w2, jnp.nan),
-        omega,
-        omega / (2 * np.pi),
-        jnp.where(stable[..., None, None], shapes, jnp.nan),
-        status.astype(jnp.int32),
-        e,
-        jnp.broadcast_to(jnp.asarray(rigid), w2.shape),
-    )
+    w2, shapes, massive = jnp.asarray(w2), jnp.asarray(shapes), jnp.asarray(massive)
+    return vibrations.modes_result(e, w2, shapes, massive, np.zeros(w2.shape[-1], bool))

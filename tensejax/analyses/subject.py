@@ -62,6 +62,27 @@ class Subject:
         ``shape`` (:func:`equilibrium_start`: a failed one refused unless ``ok``)."""
         return tuple(broadcast_to(jnp.asarray(a, dtype=float), shape + a.shape[-1:]) for a in equilibrium_start(e, ok))
 
+    def solved(self, u, p, f, shape, opts: Options, chunk: int, rule=..., start=None, devices=None) -> Equilibrium:
+        """The direct problem's equilibria, in the model's form, of arguments already made the model's
+        (:meth:`arguments`): from ``start`` (an equilibrium under the same params and loads) along the inputs
+        alone, else from the start rule (:meth:`starts` with ``rule``; ``...``: :attr:`default_rule`); on
+        ``devices`` (default every device). The engine's batched programs, one per model kind and chunk."""
+        rule = self.default_rule if rule is ... else rule
+        if isinstance(start, Equilibrium):
+            point, begin = Point(_from), self.given_start(start, shape)
+        else:
+            point, begin = Point(direct_point), self.starts(u, opts, chunk, rule)
+        args = (u, p, f, *begin)
+        return map_solves(point, args, shape, self.chunk(chunk), opts, status_of, devices, shared=(self.model,))
+
+    def responses(self, e: Equilibrium, nodes, p, f, shape, chunk: int = DEFAULT_CHUNK) -> jax.Array:
+        """The compliance (..., 3n, 3n) of ``nodes`` (indices into the model's nodes) at equilibria ``e`` in the
+        model's form, under ``p``, ``f`` already made the model's (Sec. 3.4): one factorisation of the KKT matrix
+        per point, every node and direction at once; NaN where ``e`` did not converge."""
+        args = (e.q, e.lam, e.rho, p, f, e.status == Status.CONVERGED)
+        index = np.asarray(nodes, dtype=np.int32)
+        return map_points(Point(_response), args, shape, self.chunk(chunk), shared=(self.model, index))
+
     def result(self, e: Equilibrium) -> Equilibrium:
         """The user's entries of an equilibrium in the model's form."""
         return e
@@ -171,21 +192,6 @@ def track_path(model, path, params, loads, u0, q0, lam0, values):
 # --- statics -----------------------------------------------------------------------------------------
 
 
-def solved(subject: Subject, u, p, f, shape, opts: Options, chunk: int, rule=..., start=None,
-           devices=None) -> Equilibrium:  # fmt: skip
-    """The direct problem's equilibria, in the model's form, of arguments already made the model's
-    (:meth:`Subject.arguments`): from ``start`` (an equilibrium under the same params and loads) along the inputs
-    alone, else from the subject's start rule (:meth:`Subject.starts` with ``rule``; ``...``: its default); on
-    ``devices`` (default every device)."""
-    rule = subject.default_rule if rule is ... else rule
-    if isinstance(start, Equilibrium):
-        point, begin = Point(_from), subject.given_start(start, shape)
-    else:
-        point, begin = Point(direct_point), subject.starts(u, opts, chunk, rule)
-    args = (u, p, f, *begin)
-    return map_solves(point, args, shape, subject.chunk(chunk), opts, status_of, devices, shared=(subject.model,))
-
-
 def solve(subject: Subject, target, params, loads, opts: Options, *, chunk: int = DEFAULT_CHUNK, rule=...,
           start=None, throw: bool = False) -> Equilibrium:  # fmt: skip
     """The equilibria at inputs ``target`` (..., k) under ``params`` and ``loads``, each point by continuation
@@ -194,7 +200,7 @@ def solve(subject: Subject, target, params, loads, opts: Options, *, chunk: int 
     the parameters and the loads, by the implicit function theorem at each equilibrium."""
     refuse_traced_throw(throw, target, params, loads)  # before tracing the solver
     u, p, f, shape = subject.arguments(target, params, loads)
-    return finish(subject.result(solved(subject, u, p, f, shape, opts, chunk, rule, start)), throw)
+    return finish(subject.result(subject.solved(u, p, f, shape, opts, chunk, rule, start)), throw)
 
 
 def inverse(subject: Subject, x, params, loads, opts: Options, *, chunk: int = DEFAULT_CHUNK,
@@ -259,7 +265,7 @@ def track(subject: Subject, path, params, loads, opts: Options, *, start: Equili
     path = broadcast_to(path, base + path.shape[-2:])
     first = None
     if start is None:
-        first = subject.result(solved(subject, path[..., 0, :], p, f, base, opts, DEFAULT_CHUNK))
+        first = subject.result(subject.solved(path[..., 0, :], p, f, base, opts, DEFAULT_CHUNK))
         start, path = first, path[..., 1:, :]
         if not path.shape[-2]:  # a path of one point: the solve
             return jax.tree.map(lambda a: jnp.expand_dims(a, len(base)), first)
@@ -317,21 +323,12 @@ def _response(model, nodes, q, lam, u, p, f, ok):
     return jnp.where(ok, node_response(model, node_map, q, lam, u, *detached_unless(ok, (p, f))), jnp.nan)
 
 
-def responses(subject: Subject, e: Equilibrium, nodes, p, f, shape, chunk: int = DEFAULT_CHUNK) -> jax.Array:
-    """The compliance (..., 3n, 3n) of ``nodes`` at equilibria ``e`` in the model's form, under the arguments
-    ``p``, ``f`` already made the model's: one factorisation of the KKT matrix per point, every node and direction
-    at once; NaN where ``e`` did not converge."""
-    args = (e.q, e.lam, e.rho, p, f, e.status == Status.CONVERGED)
-    index = np.asarray(nodes, dtype=np.int32)
-    return map_points(Point(_response), args, shape, subject.chunk(chunk), shared=(subject.model, index))
-
-
 def compliance(subject: Subject, nodes, target, params, loads, opts: Options, *, chunk: int = DEFAULT_CHUNK,
                rule=...) -> Compliance:  # fmt: skip
     """Exact compliance at ``nodes`` of the equilibria at ``target`` (as :func:`solve`): G J^-1 [G^T; 0] with J
     the KKT matrix and G = dc/dq (Sec. 3.4): the subject's solve program, then one small program for the
     response (none of the continuation). Stiffness along a unit direction d at node i is 1 / (d^T C_ii d)."""
     u, p, f, shape = subject.arguments(target, params, loads)
-    e = solved(subject, u, p, f, shape, opts, chunk, rule)
-    full = responses(subject, e, nodes, p, f, shape, chunk)
+    e = subject.solved(u, p, f, shape, opts, chunk, rule)
+    full = subject.responses(e, nodes, p, f, shape, chunk)
     return Compliance(full, blocks(full), subject.result(e), e.status)

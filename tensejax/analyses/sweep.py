@@ -131,7 +131,7 @@ def pups3(params=None, *, forces=None, tripod=None, options=None, criterion: str
         # tensejax.solve's chunk program (a chunk of the sweep runs as its chunks of 256 points, the last
         # padded), on this process's devices only (under jax.distributed, jax.devices() lists every process's)
         rho, p, loads, shape = statics.PUPS3.arguments(points, params, (forces, tripod))
-        return subject.solved(statics.PUPS3, rho, p, loads, shape, opts, VMAP_CHUNK, devices=jax.local_devices())
+        return statics.PUPS3.solved(rho, p, loads, shape, opts, VMAP_CHUNK, devices=jax.local_devices())
 
     config = {
         "solver": "tensejax.solve (3-PUPS direct problem)",

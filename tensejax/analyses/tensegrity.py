@@ -24,7 +24,6 @@ from ..engine.batch import (
     RUNNERS,
     SMALL_CHUNKS,
     Point,
-    broadcast_leaves,
     broadcast_to,
     jit,
     map_points,
@@ -39,14 +38,15 @@ from ..models import nodal
 from ..models.nodal import StructureParams
 from ..structures import description
 from . import large, subject
-from .subject import Compliance, Subject, equilibrium_start, finish, solver_options
+from .described import Described, node_loads, refuse_unbalanced
+from .subject import Compliance, equilibrium_start, solver_options
 
 ANCHOR_SPACING = 0.0625
 """Default spacing of the anchor lattice of :func:`starts`, relative to each reference input."""
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class Tensegrity(Subject):
+class Tensegrity(Described):
     """A structure ready for analysis: its layout in its size bucket (:class:`~tensejax.models.nodal.Bucket`),
     its engine model (the bucket's kind and the structure's arrays, the reference equilibrium among them) and
     the reference equilibrium ``z_ref = (q, lambda)`` at the described inputs, parameters and loads, in the
@@ -85,16 +85,8 @@ class Tensegrity(Subject):
 
     default_rule = ANCHOR_SPACING
 
-    def arguments(self, target, params, loads, inverse: bool = False):
-        if inverse:
-            target = output_targets(self, target)
-        else:
-            target = inputs_of(self, target)
-        u, p, f, shape = broadcast(self, target, params, node_loads(self, loads))
-        return u, self.layout.pad_params(p), self.layout.pad_loads(f), shape
-
-    def path(self, path):
-        return inputs_of(self, path)
+    def pad(self, params, loads):
+        return self.layout.pad_params(params), self.layout.pad_loads(loads)
 
     def starts(self, u, opts: Options, chunk: int, rule):
         return starts(self, u, opts, chunk, rule)
@@ -181,64 +173,6 @@ def _prepared(text: str, opts: Options, bucket) -> Tensegrity:
     )
 
 
-def inputs_of(t: Tensegrity, inputs) -> jax.Array:
-    """Inputs as an array (..., n_inputs) from None (the described ones), a dict name -> value(s) (the
-    others stay as described) or an array."""
-    names = t.structure.input_names
-    if inputs is None:
-        return t.inputs
-    if isinstance(inputs, dict):
-        unknown = set(inputs) - set(names)
-        if unknown:
-            raise ValueError(f"unknown input {sorted(unknown)[0]!r} (inputs: {', '.join(names) or 'none'})")
-        if not inputs:
-            return t.inputs
-        values = [jnp.asarray(inputs.get(n, t.inputs[k]), dtype=float) for k, n in enumerate(names)]
-        shape = jnp.broadcast_shapes(*(v.shape for v in values))
-        return jnp.stack([jnp.broadcast_to(v, shape) for v in values], axis=-1)
-    u = jnp.asarray(inputs, dtype=float)
-    if u.ndim == 0 or u.shape[-1] != len(names):
-        raise ValueError(f"inputs must have shape (..., {len(names)}) ({', '.join(names)}), got {u.shape}")
-    return u
-
-
-def node_loads(t: Tensegrity, loads) -> jax.Array:
-    """Node loads (..., N, 3) from None (the described ones), a dict node -> [fx, fy, fz] (replacing
-    the described loads) or an array."""
-    if loads is None:
-        return t.loads
-    if isinstance(loads, dict):
-        return jnp.asarray(t.structure.load_array(loads))
-    f = jnp.asarray(loads, dtype=float)
-    if f.shape[-2:] != t.loads.shape:
-        raise ValueError(f"loads must have shape (..., {t.loads.shape[0]}, 3), got {f.shape}")
-    return f
-
-
-def refuse_unbalanced(lay: nodal.Layout, loads, params: StructureParams) -> None:
-    """ValueError where a structure that may move rigidly gets loads that are not self-balanced
-    (:func:`tensejax.models.nodal.unbalanced`); traced loads or parameters are not checked."""
-    if any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves((loads, params.mass, params.gravity))):
-        return
-    why = nodal.unbalanced(lay, loads, params.mass, params.gravity)
-    if why:
-        raise ValueError(why)
-
-
-def broadcast(t: Tensegrity, u, params, loads):
-    """Inputs (..., n_inputs), params (None: the described ones) and node loads (..., N, 3) broadcast to
-    one batch shape, returned with it (loads that a structure free to move rigidly cannot carry are refused)."""
-    params = t.params if params is None else StructureParams(*(jnp.asarray(v, dtype=float) for v in params))
-    refuse_unbalanced(t.layout, loads, params)
-    shape = jnp.broadcast_shapes(
-        u.shape[:-1],
-        loads.shape[:-2],
-        *(jnp.shape(a)[: jnp.ndim(a) - jnp.ndim(b)] for a, b in zip(params, t.params, strict=True)),
-    )
-    params = broadcast_leaves(params, shape, StructureParams(*(jnp.ndim(b) for b in t.params)))
-    return broadcast_to(u, shape + u.shape[-1:]), params, broadcast_to(loads, shape + loads.shape[-2:]), shape
-
-
 #: bytes that one point of a structure's solve program holds per squared unknown of its KKT system (n_z^2):
 #: 16 to 32 floats measured (``Compiled.memory_analysis``, benchmarks/memory.py)
 LANE_BYTES = 8 * 32
@@ -314,7 +248,7 @@ def starts(t: Tensegrity, u, opts: Options, chunk: int = DEFAULT_CHUNK, spacing:
     # a lone anchor runs twice, so that the anchors of every structure of a bucket share one (16-lane) program
     # whatever their count (a single point has a program of its own, batch.SMALL_CHUNKS)
     on_device = jax.device_put(np.repeat(at, 2, axis=0) if len(at) == 1 else at)
-    e = subject.solved(t, *t.arguments(on_device, None, None), opts, chunk, rule=None)
+    e = t.solved(*t.arguments(on_device, None, None), opts, chunk, rule=None)
     e = jax.tree.map(lambda a: np.asarray(a)[: len(at)], e)
     found = (np.asarray(e.status) == Status.CONVERGED)[:, None]
     table_u = np.broadcast_to(ref, nodes.shape).copy()
@@ -344,10 +278,7 @@ def _result(t: Tensegrity, e: Equilibrium) -> Equilibrium:
 def dense_only(t, what: str) -> None:
     """Refuse (ValueError, one line) an analysis that the sparse path (:mod:`tensejax.analyses.large`) does not have."""
     if isinstance(t, large.Large):
-        raise ValueError(
-            f"{what} is not available on the sparse solver (structure {t.structure.name!r}); prepare it with "
-            "solver='dense' if it fits in memory"
-        )
+        raise large.unavailable(t, what)
 
 
 def require_reference(t: Tensegrity) -> None:
@@ -382,11 +313,6 @@ def solve(
     inputs, every params leaf and loads (:func:`tensejax.analyses.subject.solve`)."""
     require_reference(t)
     opts = solver_options(options, criterion=criterion, tol=tol)
-    if isinstance(t, large.Large):
-        if start is not None:
-            dense_only(t, "solve(start=...)")
-        u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
-        return finish(large.solve(t, u, params, loads, opts), throw)
     return subject.solve(t, inputs, params, loads, opts, chunk=chunk, rule=anchor_spacing, start=start, throw=throw)
 
 
@@ -409,22 +335,6 @@ def track(
     dense_only(t, "track")
     require_reference(t)
     return subject.track(t, path, params, loads, solver_options(options, criterion=criterion, tol=tol), start=start)
-
-
-def output_targets(t: Tensegrity, x) -> jax.Array:
-    """Output points (..., 3) of inverse statics, checked: the structure must name an output and have as many
-    inputs as output coordinates (3)."""
-    if not t.structure.output:
-        raise ValueError(f"inverse statics needs an output: structure {t.structure.name!r} names no 'output' node")
-    if len(t.structure.inputs) != 3:
-        raise ValueError(
-            f"inverse statics needs 3 inputs (one per output coordinate); {t.structure.name!r} has "
-            f"{len(t.structure.inputs)}"
-        )
-    x = jnp.asarray(x, dtype=float)
-    if x.ndim == 0 or x.shape[-1] != 3:
-        raise ValueError(f"x must have shape (..., 3), got {x.shape}")
-    return x
 
 
 def inverse(
@@ -471,13 +381,7 @@ def compliance(
     require_reference(t)
     names = [nodes] if isinstance(nodes, str) else list(nodes)
     index = np.array([t.structure.node(n) for n in names], dtype=np.int32)
-    opts = solver_options(options)
-    if isinstance(t, large.Large):
-        u, params, loads, _ = broadcast(t, inputs_of(t, inputs), params, node_loads(t, loads))
-        e = large.solve(t, u, params, loads, opts)
-        c = jnp.asarray(large.compliance(t, e, index, params, loads))
-        return Compliance(c, subject.blocks(c), e, e.status)
-    return subject.compliance(t, index, inputs, params, loads, opts, chunk=chunk)
+    return subject.compliance(t, index, inputs, params, loads, solver_options(options), chunk=chunk)
 
 
 def reactions(t: Tensegrity, e: Equilibrium, *, params: StructureParams | None = None, loads=None) -> jax.Array:

@@ -19,7 +19,6 @@ e_i, the core ending at C_i; cables, springs and tripod massless; an optional pa
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import jax
@@ -34,7 +33,7 @@ from ..engine.solution import Equilibrium, Status
 from ..models import pups3
 from ..models.pups3 import Loads, Params
 from .slices import pose_slice
-from .statics import solve
+from .statics import PUPS3, solve
 
 # --- linear algebra (vmap-safe: no LAPACK) ---------------------------------------------------------
 
@@ -87,6 +86,39 @@ def natural_modes(model: Model, mass, q, lam, u, params, loads) -> tuple[jax.Arr
     w2 = jnp.where(jnp.abs(shapes) @ padded > 0.5, jnp.inf, w2)
     order = jnp.argsort(w2)
     return w2[order], shapes[order]
+
+
+def _mode_point(mass, model, q, lam, u, params, loads, extra):
+    """:func:`natural_modes` at one equilibrium with the mass matrix ``mass(model, q, u, params, extra)``."""
+    return natural_modes(model, lambda q, u, p: mass(model, q, u, p, extra), q, lam, u, params, loads)
+
+
+def frequencies(subject, mass, e: Equilibrium, params, loads, extra, shape, chunk: int = DEFAULT_CHUNK):
+    """omega^2 (..., k) and mode shapes (..., k, n_q) about the equilibria ``e`` of a
+    :class:`~tensejax.analyses.subject.Subject` in its model's form, under ``params`` and ``loads`` made the
+    model's, with the mass matrix ``mass(model, q, u, params, extra)`` (a module-level function; ``extra`` (...)
+    per point: a payload, rod masses): one program for any model."""
+    args = (e.q, e.lam, e.rho, params, loads, extra)
+    return map_points(Point(_mode_point, (mass,)), args, shape, subject.chunk(chunk), shared=(subject.model,))
+
+
+def modes_result(e: Equilibrium, w2, shapes, massive, rigid) -> Modes:
+    """:class:`Modes` from omega^2 and shapes about the equilibria ``e``: NaN where an equilibrium failed or M is not
+    positive definite on the tangent space (``massive`` false: INVALID_INPUT), UNSTABLE where an omega^2 other than
+    a ``rigid`` mode's is not positive."""
+    ok = e.status == Status.CONVERGED
+    stable = ok & massive & jnp.all((w2 > 0) | rigid, axis=-1)
+    omega = jnp.where(stable[..., None], jnp.sqrt(jnp.where(stable[..., None], w2, 1.0)), jnp.nan)
+    status = jnp.where(ok & ~massive, Status.INVALID_INPUT, jnp.where(ok & ~stable, Status.UNSTABLE, e.status))
+    return Modes(
+        jnp.where(ok[..., None], w2, jnp.nan),
+        omega,
+        omega / (2 * np.pi),
+        jnp.where(stable[..., None, None], shapes, jnp.nan),
+        status.astype(jnp.int32),
+        e,
+        jnp.broadcast_to(jnp.asarray(rigid), w2.shape),
+    )
 
 
 # --- the 3-PUPS mass model -------------------------------------------------------------------------
@@ -157,9 +189,8 @@ def validate_mass(params: Params, payload) -> None:
             raise ValueError(f"payload must be a finite mass >= 0, got {payload}")
 
 
-def _pups3_modes(q, lam, rho, params, loads, payload):
-    mass = lambda q, u, p: pups3_mass_matrix(q, u, p, payload)  # noqa: E731
-    return natural_modes(pups3.MODEL, mass, q, lam, rho, params, loads)
+def _pups3_mass(model, q, rho, params, payload):
+    return pups3_mass_matrix(q, rho, params, payload)
 
 
 def modes_at(e: Equilibrium, params: Params = Params(), *, forces=None, tripod=None, payload=0.0, chunk=DEFAULT_CHUNK):
@@ -176,15 +207,9 @@ def modes_at(e: Equilibrium, params: Params = Params(), *, forces=None, tripod=N
     )
     loads = broadcast_leaves(loads, shape, Loads(2, 1))
     payload = jnp.broadcast_to(jnp.asarray(payload, dtype=float), shape)
-    ok = e.status == Status.CONVERGED  # elsewhere q is NaN, and so is everything computed from it
-    w2, shapes = map_points(Point(_pups3_modes), (e.q, e.lam, e.rho, params, loads, payload), shape, chunk)
-    stable = ok & jnp.all(w2 > 0, axis=-1)
-    nan = jnp.where(stable[..., None], 1.0, jnp.nan)
-    omega = jnp.sqrt(jnp.where(stable[..., None], w2, 1.0)) * nan
-    status = jnp.where(ok & ~stable, Status.UNSTABLE, e.status).astype(jnp.int32)
-    w2 = jnp.where(ok[..., None], w2, jnp.nan)
-    rigid = jnp.zeros(w2.shape, dtype=bool)
-    return Modes(w2, omega, omega / (2 * math.pi), shapes * nan[..., None], status, e, rigid)
+    w2, shapes = frequencies(PUPS3, _pups3_mass, e, params, loads, payload, shape, chunk)
+    massive = jnp.all(jnp.isfinite(w2), axis=-1) | (e.status != Status.CONVERGED)
+    return modes_result(e, w2, shapes, massive, jnp.zeros(w2.shape[-1], dtype=bool))
 
 
 def payload_weight(params: Params, payload) -> jax.Array:
@@ -278,6 +303,8 @@ __all__ = [
     "mode_nodes",
     "modes",
     "modes_at",
+    "modes_result",
+    "frequencies",
     "natural_modes",
     "payload_weight",
     "pups3_mass_matrix",

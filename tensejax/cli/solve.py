@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
 import numpy as np
 
 from .common import (
@@ -68,44 +71,68 @@ def structure_dict(t, e, loads=None) -> dict:
     }
 
 
-def _cmd_structure(args) -> int:
-    from ..analyses import tensegrity
+class Case(NamedTuple):
+    """What ``solve`` and ``inverse`` run on: the subject the command line names (the 3-PUPS, or ``--structure
+    FILE``), its target, params and loads as the subject takes them, and how one of its equilibria is printed."""
 
+    subject: Any
+    target: Any
+    params: Any
+    loads: Any
+    as_dict: Callable  # equilibrium -> the JSON object
+    as_text: Callable  # that object -> the lines printed without --json
+    draw: Callable | None  # (equilibrium, file) -> None, for --plot
+
+
+def _structure_case(args) -> Case:
     t, inputs, loads = structure_from(args)
-    e = tensegrity.solve(t, inputs, loads=loads, criterion=args.criterion)
-    d = structure_dict(t, e, loads)
-    if args.plot:
+
+    def as_text(d):
+        members = {m["name"]: f"{m['type']:>6} length {m['length']:.6g} force {m['force']:+.6g}" for m in d["members"]}
+        return (
+            table({k: d[k] for k in ("status", "structure", "inputs", "output", "residual", "stable")})
+            + "\n"
+            + (table({"members": members}))
+        )
+
+    def draw(e, path):
         from ..views import plot
 
-        plot.save(plot.structure_3d(t.structure, e), args.plot)
-    if args.json:
-        print_json(d)
-    else:
-        members = {m["name"]: f"{m['type']:>6} length {m['length']:.6g} force {m['force']:+.6g}" for m in d["members"]}
-        print(table({k: d[k] for k in ("status", "structure", "inputs", "output", "residual", "stable")}))
-        print(table({"members": members}))
-    return 0 if d["status"] == "converged" else EXIT_NO_EQUILIBRIUM
+        plot.save(plot.structure_3d(t.structure, e), path)
+
+    return Case(t, inputs, None, loads, lambda e: structure_dict(t, e, loads), as_text, draw)
+
+
+def _pups3_case(args, inverse: bool) -> Case:
+    from ..analyses import statics
+
+    if not inverse and args.rho is None:
+        raise InvalidInput("give --rho R1 R2 R3 (the 3-PUPS) or --structure FILE")
+    if inverse and args.x[2] <= 0:
+        raise InvalidInput("--x: z must be > 0 (the z > 0 branch, Eq. 24)")
+    forces, tripod = loads_from(args)
+
+    def as_dict(e):
+        d = equilibrium_dict(e)
+        if not inverse:
+            d.pop("rho")
+        return d
+
+    target = np.asarray(args.x if inverse else args.rho)
+    return Case(statics.PUPS3, target, params_from(args), (forces, tripod), as_dict, table, None)
 
 
 def _cmd_equilibrium(args, inverse: bool) -> int:
-    from ..analyses import statics
+    """``solve`` and ``inverse`` for any subject: one solve through :mod:`tensejax.analyses.subject`."""
+    from ..analyses import subject
 
-    if not inverse and args.structure:
-        return _cmd_structure(args)
-    if not inverse and args.rho is None:
-        raise InvalidInput("give --rho R1 R2 R3 (the 3-PUPS) or --structure FILE")
-    params = params_from(args)
-    forces, tripod = loads_from(args)
-    if inverse:
-        if args.x[2] <= 0:
-            raise InvalidInput("--x: z must be > 0 (the z > 0 branch, Eq. 24)")
-        e = statics.inverse(np.asarray(args.x), params, forces=forces, tripod=tripod, criterion=args.criterion)
-    else:
-        e = statics.solve(np.asarray(args.rho), params, forces=forces, tripod=tripod, criterion=args.criterion)
-    d = equilibrium_dict(e)
-    if not inverse:
-        d.pop("rho")
-    print_json(d) if args.json else print(table(d))
+    case = _structure_case(args) if not inverse and args.structure else _pups3_case(args, inverse)
+    opts = subject.solver_options(None, criterion=args.criterion)
+    e = (subject.inverse if inverse else subject.solve)(case.subject, case.target, case.params, case.loads, opts)
+    d = case.as_dict(e)
+    if getattr(args, "plot", None) and case.draw:
+        case.draw(e, args.plot)
+    print_json(d) if args.json else print(case.as_text(d))
     return 0 if d["status"] == "converged" else EXIT_NO_EQUILIBRIUM
 
 

@@ -49,64 +49,72 @@ def _stiffness_dict(comp, params, method: str, df) -> dict:
     return d
 
 
-def _cmd_structure_stiffness(args) -> int:
-    """``tensejax stiffness --structure FILE --node NAME``: the keys of the 3-PUPS's for one node."""
-    from ..analyses import tensegrity
+def _structure_dict(t, node: str, r) -> dict:
+    """The JSON object of ``tensejax stiffness --structure FILE --node NAME``: the keys of the 3-PUPS's for one
+    node (stiffness in force per length, principal directions as rows, stiffest first)."""
     from ..engine.solution import Status
 
-    if args.node is None:
-        raise InvalidInput("--structure needs --node NAME (the node whose stiffness is computed)")
-    if args.method != "exact":
-        raise InvalidInput("--method fd is the paper's 3-PUPS procedure; structures use the exact linearisation")
-    t, inputs, loads = structure_from(args)
-    if args.node not in t.structure.node_names:
-        raise InvalidInput(f"--node: unknown node {args.node!r} (nodes: {', '.join(t.structure.node_names)})")
-    r = tensegrity.compliance(t, args.node, inputs, loads=loads)
     status = Status(int(r.status))
     c = np.asarray(r.blocks[0])
     w, v = np.linalg.eigh(c) if status == Status.CONVERGED else (np.full(3, np.nan), np.full((3, 3), np.nan))
     with np.errstate(divide="ignore"):  # a direction the supports hold: infinite stiffness (null in JSON)
         axis, principal = 1.0 / np.diagonal(c), 1.0 / w
-    d = {
+    return {
         "method": "exact",
         "status": status.name.lower(),
         "message": status.message,
-        "node": args.node,
-        "x": np.asarray(r.equilibrium.nodes)[t.structure.node(args.node)],
+        "node": node,
+        "x": np.asarray(r.equilibrium.nodes)[t.structure.node(node)],
         "compliance": c,
         "axis_stiffness": axis,
-        "principal": {"node": args.node, "stiffness": principal, "directions": v.T},
+        "principal": {"node": node, "stiffness": principal, "directions": v.T},
     }
-    if args.json:
-        print_json(d)
-    else:
-        print(table({k: d[k] for k in ("status", "node", "x", "axis_stiffness")}))
-        print(table({"principal stiffness": d["principal"]["stiffness"]}))
-    return 0 if status == Status.CONVERGED else EXIT_NO_EQUILIBRIUM
+
+
+def _structure_text(d) -> str:
+    return (
+        table({k: d[k] for k in ("status", "node", "x", "axis_stiffness")})
+        + "\n"
+        + (table({"principal stiffness": d["principal"]["stiffness"]}))
+    )
+
+
+def _pups3_text(d) -> str:
+    principal = {f"C{p['node']}": p["stiffness"] for p in d["principal"]}
+    angle = {f"C{p['node']}": p["actuator_angle_deg"] for p in d["principal"]}
+    return table({**{k: d[k] for k in ("method", "status", "x", "axis_stiffness")}, "principal": principal}) + (
+        "\n" + table({"e_max vs A_iC_i (deg)": angle})
+    )
 
 
 def _cmd_stiffness(args) -> int:
-    from ..analyses import stiffness
+    """``stiffness`` for any subject: the exact compliance through :func:`tensejax.analyses.subject.compliance`
+    (the 3-PUPS's nodes C1..C3, or one node of a structure), or the paper's finite differences (the 3-PUPS)."""
+    from ..analyses import statics, stiffness, subject
 
     if args.structure:
-        return _cmd_structure_stiffness(args)
-    if args.rho is None:
-        raise InvalidInput("give --rho R1 R2 R3 (the 3-PUPS) or --structure FILE --node NAME")
-    params = params_from(args)
-    forces, tripod = loads_from(args)
-    rho = np.asarray(args.rho)
-    if args.method == "exact":
-        comp = stiffness.compliance(rho, params, forces=forces, tripod=tripod)
+        if args.node is None:
+            raise InvalidInput("--structure needs --node NAME (the node whose stiffness is computed)")
+        if args.method != "exact":
+            raise InvalidInput("--method fd is the paper's 3-PUPS procedure; structures use the exact linearisation")
+        t, target, loads = structure_from(args)
+        if args.node not in t.structure.node_names:
+            raise InvalidInput(f"--node: unknown node {args.node!r} (nodes: {', '.join(t.structure.node_names)})")
+        who, nodes, params = t, [t.structure.node(args.node)], None
+        as_dict, as_text = (lambda comp: _structure_dict(t, args.node, comp)), _structure_text
     else:
-        comp = stiffness.fd_stiffness(rho, params, forces=forces, tripod=tripod, df=args.df)
-    d = _stiffness_dict(comp, params, args.method, args.df)
-    if args.json:
-        print_json(d)
+        if args.rho is None:
+            raise InvalidInput("give --rho R1 R2 R3 (the 3-PUPS) or --structure FILE --node NAME")
+        who, nodes, target, params = statics.PUPS3, stiffness.C_NODES, np.asarray(args.rho), params_from(args)
+        loads = loads_from(args)
+        as_dict, as_text = (lambda comp: _stiffness_dict(comp, params, args.method, args.df)), _pups3_text
+    if args.method == "fd":
+        forces, tripod = loads
+        comp = stiffness.fd_stiffness(target, params, forces=forces, tripod=tripod, df=args.df)
     else:
-        principal = {f"C{p['node']}": p["stiffness"] for p in d["principal"]}
-        angle = {f"C{p['node']}": p["actuator_angle_deg"] for p in d["principal"]}
-        print(table({**{k: d[k] for k in ("method", "status", "x", "axis_stiffness")}, "principal": principal}))
-        print(table({"e_max vs A_iC_i (deg)": angle}))
+        comp = subject.compliance(who, nodes, target, params, loads, subject.solver_options(None))
+    d = as_dict(comp)
+    print_json(d) if args.json else print(as_text(d))
     return 0 if d["status"] == "converged" else EXIT_NO_EQUILIBRIUM
 
 
