@@ -177,3 +177,35 @@ def test_cli_sweep_json_resume_and_memory_mapped_load(reference, tmp_path, capsy
     assert isinstance(mapped["x"], np.memmap) and (out / "arrays" / "nodes.A.npy").exists()
     assert_same({k: np.asarray(v) for k, v in mapped.items()}, reference[2])
     assert run(["sweep", "--out", str(out), "--n", "0"]) == 2
+
+
+def test_a_structure_sweeps_its_inputs_as_its_batch_solve_and_resumes(tmp_path, capsys):
+    """A described structure streamed over a grid of one input: every field equals tensegrity.solve of the same
+    points at once, the bar driven by the input has that length at every point, a chunk removed is recomputed
+    on resume; the command line writes the same sweep."""
+    from tensejax import tensegrity
+
+    path = "tensejax/structures/examples/snelson_x.json"
+    t = tensegrity.prepare(path)
+    ell = np.linspace(1.3, 1.5, 7)
+    grid = sw.grid([(1.3, 1.5, 7)], ["ell"])
+    out = tmp_path / "snelson"
+    d = sw.sweep(out, grid, sw.structure(t), chunk=3)
+    assert d["chunks"] == 3 and d["statuses"] == {"converged": 7}
+    r = sw.load(out)
+    e = tensegrity.solve(t, {"ell": ell})
+    for name in ("nodes", "member_force", "member_length", "lam", "status"):
+        np.testing.assert_array_equal(r[name], np.asarray(getattr(e, name)))
+    np.testing.assert_allclose(r["member_length"][:, t.structure.member("bar13")], ell, atol=1e-12)
+    (out / "chunk-000001.npz").unlink()
+    d = sw.sweep(out, grid, sw.structure(t), chunk=3, resume=True)
+    assert (d["written"], d["skipped"]) == (1, 2)
+    np.testing.assert_array_equal(sw.load(out)["nodes"], r["nodes"])
+    with pytest.raises(ValueError, match="unknown input"):
+        sw.structure(t, ["length"])
+    cli = tmp_path / "cli"
+    argv = ["sweep", "--structure", path, "--axis", "ell", "1.3", "1.5", "7", "--chunk", "3", "--out", str(cli)]
+    assert run([*argv, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["statuses"] == {"converged": 7}
+    np.testing.assert_array_equal(sw.load(cli)["nodes"], r["nodes"])
+    assert run(["sweep", "--structure", path, "--axis", "x", "0", "1", "2", "--out", str(tmp_path / "x")]) == 2

@@ -25,7 +25,8 @@ from ..engine.batch import DEFAULT_CHUNK
 from ..engine.continuation import Options
 from ..engine.solution import Status
 from ..models.pups3 import Params, warm_start
-from .statics import solve, validate_params
+from . import subject
+from .statics import PUPS3, validate_params
 
 #: why the magnitude could not grow further, per :class:`~tensejax.engine.solution.Status`
 REASONS = {
@@ -126,14 +127,15 @@ def admitted(status, criterion: str) -> np.ndarray:
     return np.where(status == Status.SADDLE, Status.CONVERGED, status) if criterion == "paper" else status
 
 
-def _solve_all(rho, params, tripod, opts, chunk, progress):
-    """(status, load_factor) of the batched continuation for rows ``rho`` (N, 3), ``tripod`` (N, 3), in
-    calls of 4 ``batch.RUNNERS`` chunks of ``chunk`` rows (run ``batch.RUNNERS`` at a time), so that
-    ``progress(k)`` can be called as they finish."""
-    n, step = tripod.shape[0], 4 * chunk * batch.RUNNERS
+def _solve_all(who, target, params, loads, opts, chunk, progress):
+    """(status, load_factor) of the batched continuation for rows ``target`` (N, k) under ``loads`` (leaves with
+    leading axis N), in calls of 4 ``batch.RUNNERS`` chunks of ``chunk`` rows (run ``batch.RUNNERS`` at a time),
+    so that ``progress(k)`` can be called as they finish."""
+    n, step = len(target), 4 * chunk * batch.RUNNERS
     status, t = [], []
     for k in range(0, n, step):
-        e = solve(rho[k : k + step], params, tripod=tripod[k : k + step], options=opts, chunk=chunk)
+        rows = jax.tree.map(lambda a, k=k: a[k : k + step], loads)
+        e = subject.solve(who, target[k : k + step], params, rows, opts, chunk=chunk)
         status.append(admitted(e.status, opts.criterion))
         t.append(np.asarray(e.load_factor))
         if progress is not None:
@@ -141,40 +143,44 @@ def _solve_all(rho, params, tripod, opts, chunk, progress):
     return np.concatenate(status), np.concatenate(t)
 
 
-def _rounds(f_max: float, resolution: float, gravity: bool) -> int:
-    """Batched solves needed: one continuation without gravity, else one at f_max plus bisection."""
-    return 1 + (math.ceil(math.log2(f_max / resolution)) if gravity else 0)
+def _rounds(f_max: float, resolution: float, one_pass: bool) -> int:
+    """Batched solves needed: one continuation, or one at f_max plus bisection."""
+    return 1 + (0 if one_pass else math.ceil(math.log2(f_max / resolution)))
 
 
 def _gravity(params: Params) -> bool:
     return float(params.m) * float(params.g) != 0.0
 
 
-def bracket(rho, d, params: Params, criterion: str, f_max: float, resolution: float, chunk: int, progress=None):
-    """The bracketing of :func:`allowable_forces` for independent rows: actuator lengths ``rho`` (N, 3)
-    and unit directions ``d`` (N, 3) of f_T. Returns (max_force (N,), status (N,)): the largest
-    ||f_T||/K verified admissible (the limit less than ``resolution`` above it) and the status that
-    stopped it. Every row must lie inside the workspace (:func:`in_workspace`).
+def limits(who, target, params, loads_of, d, criterion: str, f_max: float, resolution: float, *, one_pass: bool,
+           chunk: int = DEFAULT_CHUNK, progress=None):  # fmt: skip
+    """The bracketing of the allowable forces (Sec. 3.3) for independent rows of any
+    :class:`~tensejax.analyses.subject.Subject` ``who``: inputs ``target`` (N, k) and unit directions ``d`` (N, 3)
+    of the force searched, ``loads_of(m, d)`` the rows' loads (leaves with leading axis N) with that force of
+    magnitude m (N,) along d on top of the others. Returns (max_force (N,), status (N,)): the largest magnitude
+    verified admissible (the limit less than ``resolution`` above it) and the status that stopped it.
+
+    ``one_pass``: the subject's reference problem carries every other load (a structure's is its described
+    problem; the 3-PUPS's has no gravity, so it holds without), and one continuation from it to ``f_max`` brackets
+    the limit: it stops in (t, t + dt) f_max with dt < 2 min_increment. Else the magnitude is bisected with every
+    other load in full, one batched solve per round.
 
     The rows are solved in the order of the directions' elevation (the z component of ``d``) and the results
     put back in place: a chunk runs as long as its slowest lane, and the continuation's cost follows the
-    elevation (at rho = (2, 2, 2) folds below, ~60 Newton iterations, slack cables above, ~30), so chunks of
-    like rows finish together (the Fig. 5 set: 24 % fewer iterations summed over the chunks' slowest lanes
-    than in the grid's order).
-    Each row is computed alone, so the order changes no result."""
+    elevation (the 3-PUPS at rho = (2, 2, 2): folds below, ~60 Newton iterations, slack cables above, ~30), so
+    chunks of like rows finish together (the Fig. 5 set: 24 % fewer iterations summed over the chunks' slowest
+    lanes than in the grid's order). Each row is computed alone, so the order changes no result."""
     order = np.argsort(np.asarray(d)[:, 2], kind="stable")
-    rho, d = np.asarray(rho)[order], np.asarray(d)[order]
-    K = float(params.K)
-    gravity = _gravity(params)
-    opts = continuation_options(criterion, f_max, resolution, gravity)
-    status, t = _solve_all(rho, params, f_max * K * d, opts, chunk, progress)
-    if not gravity:
+    target, d = np.asarray(target)[order], np.asarray(d)[order]
+    opts = continuation_options(criterion, f_max, resolution, gravity=not one_pass)
+    status, t = _solve_all(who, target, params, loads_of(np.full(len(d), f_max), d), opts, chunk, progress)
+    if one_pass:
         found = np.where(status == Status.CONVERGED, 1.0, t) * f_max
     else:
         lo, hi = np.zeros(len(d)), np.full(len(d), f_max)
-        for _ in range(_rounds(f_max, resolution, gravity) - 1):
+        for _ in range(_rounds(f_max, resolution, one_pass) - 1):
             mid = 0.5 * (lo + hi)
-            s, _ = _solve_all(rho, params, (mid * K)[:, None] * d, opts, chunk, progress)
+            s, _ = _solve_all(who, target, params, loads_of(mid, d), opts, chunk, progress)
             ok = s == Status.CONVERGED
             lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
             status = np.where(ok, status, s)  # the status at hi: the smallest magnitude seen to fail
@@ -182,6 +188,16 @@ def bracket(rho, d, params: Params, criterion: str, f_max: float, resolution: fl
     back = np.empty_like(order)
     back[order] = np.arange(len(order))
     return found[back], status[back]
+
+
+def bracket(rho, d, params: Params, criterion: str, f_max: float, resolution: float, chunk: int, progress=None):
+    """:func:`limits` of the 3-PUPS's tripod force (magnitudes in units of K) for rows of actuator lengths ``rho``
+    (N, 3) and unit directions ``d`` (N, 3), inside the workspace (:func:`in_workspace`): one continuation without
+    gravity, bisection at full gravity."""
+    K = float(params.K)
+    tripod = lambda m, d: (None, (m * K)[:, None] * d)  # noqa: E731
+    return limits(PUPS3, rho, params, tripod, d, criterion, f_max, resolution, one_pass=not _gravity(params),
+                  chunk=chunk, progress=progress)  # fmt: skip
 
 
 def in_workspace(rho, params: Params) -> np.ndarray:
@@ -250,7 +266,7 @@ DOWN = np.array([0.0, 0.0, -1.0])  #: straight down: the direction of a payload'
 
 def progress_total(n_directions: int, params: Params = Params(), f_max: float = 10.0, resolution: float = 1e-4):
     """How many direction-solves :func:`allowable_forces` reports through ``progress``."""
-    return n_directions * _rounds(f_max, resolution, _gravity(params))
+    return n_directions * _rounds(f_max, resolution, not _gravity(params))
 
 
 __all__ = [
@@ -261,6 +277,7 @@ __all__ = [
     "allowable_forces",
     "bracket",
     "in_workspace",
+    "limits",
     "validate_search",
     "continuation_options",
     "default_grid",

@@ -50,13 +50,16 @@ def allowable_forces(
         )
     v1, v2, d = loads.direction_grid(v1, v2, n_v1, n_v2)
     u = np.broadcast_to(np.asarray(inputs_of(t, inputs)), (len(d), len(t.inputs)))
-    f = np.broadcast_to(np.asarray(t.loads), (len(d),) + t.loads.shape).copy()
-    f[:, k] += f_max * d
-    opts = loads.continuation_options(criterion, f_max, resolution)
-    e = tensegrity.solve(t, u, loads=f, options=opts, chunk=chunk)
-    status = loads.admitted(e.status, criterion).reshape(len(v1), len(v2))
-    t_max = np.where(status == Status.CONVERGED, 1.0, np.asarray(e.equilibrium.load_factor).reshape(status.shape))
-    return loads.AllowableForces(v1, v2, t_max * f_max, status, criterion, resolution, f_max)
+    base = np.asarray(t.loads)
+
+    def at_node(m, d):
+        f = np.broadcast_to(base, (len(m),) + base.shape).copy()
+        f[:, k] += m[:, None] * d
+        return f
+
+    found, status = loads.limits(t, u, None, at_node, d, criterion, f_max, resolution, one_pass=True, chunk=chunk)
+    shape = (len(v1), len(v2))
+    return loads.AllowableForces(v1, v2, found.reshape(shape), status.reshape(shape), criterion, resolution, f_max)
 
 
 class WorkspaceMap(NamedTuple):

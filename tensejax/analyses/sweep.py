@@ -116,6 +116,19 @@ class ChunkSolver(NamedTuple):
     config: dict
 
 
+def subject_solver(who, params, loads, opts, config: dict, inputs=None) -> ChunkSolver:
+    """The direct problem of any :class:`~tensejax.analyses.subject.Subject` at every point of a grid (its
+    chunk program, on this process's devices only: under jax.distributed, jax.devices() lists every process's),
+    the same params, loads and options everywhere; ``inputs(points)`` turns a chunk of grid points into the
+    subject's inputs (default: the points themselves)."""
+
+    def solve(points: np.ndarray):
+        u, p, f, shape = who.arguments(points if inputs is None else inputs(points), params, loads)
+        return who.result(who.solved(u, p, f, shape, opts, VMAP_CHUNK, devices=jax.local_devices()))
+
+    return ChunkSolver(solve, {**config, "options": opts._asdict()})
+
+
 def pups3(params=None, *, forces=None, tripod=None, options=None, criterion: str | None = None) -> ChunkSolver:
     """The 3-PUPS direct problem (``tensejax.solve``, Sec. 3.1) at every point (rho1, rho2, rho3) of a grid,
     with the same parameters, loads (forces (3, 3) on C1..C3, tripod (3,)) and options everywhere."""
@@ -125,22 +138,38 @@ def pups3(params=None, *, forces=None, tripod=None, options=None, criterion: str
     tripod = np.zeros(3) if tripod is None else np.asarray(tripod, dtype=float)
     if forces.shape != (3, 3) or tripod.shape != (3,) or not np.all(np.isfinite(np.r_[forces.ravel(), tripod])):
         raise ValueError(f"a sweep takes finite forces (3, 3) and tripod (3,), got {forces.shape} and {tripod.shape}")
-    opts = subject.solver_options(options, criterion=criterion)
-
-    def solve(points: np.ndarray):
-        # tensejax.solve's chunk program (a chunk of the sweep runs as its chunks of 256 points, the last
-        # padded), on this process's devices only (under jax.distributed, jax.devices() lists every process's)
-        rho, p, loads, shape = statics.PUPS3.arguments(points, params, (forces, tripod))
-        return statics.PUPS3.solved(rho, p, loads, shape, opts, VMAP_CHUNK, devices=jax.local_devices())
-
     config = {
         "solver": "tensejax.solve (3-PUPS direct problem)",
         "params": {k: float(v) for k, v in params._asdict().items()},
         "forces": forces.tolist(),
         "tripod": tripod.tolist(),
-        "options": opts._asdict(),
     }
-    return ChunkSolver(solve, config)
+    opts = subject.solver_options(options, criterion=criterion)
+    return subject_solver(statics.PUPS3, params, (forces, tripod), opts, config)
+
+
+def structure(t, names=None, *, inputs=None, loads=None, options=None, criterion: str | None = None) -> ChunkSolver:
+    """A described structure's direct problem (``tensegrity.solve``) at every point of a grid over its inputs
+    ``names`` (the grid's axes in that order; default every input; the others as described or as ``inputs``, a
+    dict name -> value), under its described parameters and node ``loads`` (an (N, 3) array or a dict node ->
+    force; default the described ones), on the dense engine or the sparse solver as it was prepared."""
+    from .described import node_loads
+
+    names = list(t.structure.input_names if names is None else names)
+    held = {k: float(v) for k, v in (inputs or {}).items() if k not in names}
+    known = ", ".join(t.structure.input_names) or "none"
+    for name in [*names, *held]:
+        if name not in t.structure.input_names:
+            raise ValueError(f"unknown input {name!r} (inputs: {known})")
+    if not names:
+        raise ValueError(f"a structure's sweep spans at least one of its inputs ({known})")
+    f = np.asarray(node_loads(t, loads), dtype=float)
+    if f.shape != t.loads.shape or not np.all(np.isfinite(f)):
+        raise ValueError(f"a sweep takes finite node loads {t.loads.shape}, got {f.shape}")
+    config = {"solver": "tensegrity.solve", "structure": t.structure.to_dict(), "axes": names, "inputs": held,
+              "loads": f.tolist()}  # fmt: skip
+    opts = subject.solver_options(options, criterion=criterion)
+    return subject_solver(t, None, f, opts, config, lambda points: {**held, **dict(zip(names, points.T, strict=True))})
 
 
 def initialize(coordinator_address: str | None = None, num_processes: int | None = None,

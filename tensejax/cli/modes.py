@@ -34,8 +34,8 @@ def modes_dict(r, position: str):
     }
 
 
-def _cmd_structure_modes(args) -> int:
-    """``tensejax modes --structure FILE``: the same keys for a described structure (node masses)."""
+def _structure_modes(args):
+    """The modes of ``--structure FILE`` (node masses) and the key of its effector position."""
     from ..analyses import structures as analyses
     from ..engine.solution import Status
 
@@ -46,17 +46,13 @@ def _cmd_structure_modes(args) -> int:
             "small vibrations need mass on every moving node: give the description's 'masses' (without, the "
             "mass matrix is singular on the tangent space of the bars and cables)"
         )
-    status, d = modes_dict(r, "output")
-    print_json(d) if args.json else print(f"{d['status']}: frequencies (Hz) {np.asarray(r.frequencies_hz)}")
-    return 0 if status == Status.CONVERGED else EXIT_NO_EQUILIBRIUM
+    return r, "output", None
 
 
-def _cmd_modes(args) -> int:
+def _pups3_modes(args):
+    """The modes of the 3-PUPS at ``--rho``, the key of its effector position, and how to draw them."""
     from ..analyses import vibrations
-    from ..engine.solution import Status
 
-    if args.structure:
-        return _cmd_structure_modes(args)
     if args.rho is None:
         raise InvalidInput("give --rho R1 R2 R3 (the 3-PUPS) or --structure FILE")
     params = params_from(args)
@@ -71,13 +67,28 @@ def _cmd_modes(args) -> int:
     r = vibrations.modes(
         np.asarray(args.rho), params, forces=forces, tripod=tripod, payload=args.payload, criterion=args.criterion
     )
-    status, d = modes_dict(r, "x")
-    if args.plot:
+
+    def draw(r, path):
         from ..views import plot
 
+        plot.save(plot.mode_shapes(r, params.L), path)
+
+    return r, "x", draw
+
+
+def _cmd_modes(args) -> int:
+    """``modes`` for either subject: its :class:`~tensejax.vibrations.Modes` (one implementation,
+    :func:`tensejax.vibrations.frequencies`), printed with the same keys."""
+    from ..engine.solution import Status
+
+    r, position, draw = _structure_modes(args) if args.structure else _pups3_modes(args)
+    status, d = modes_dict(r, position)
+    if args.plot:
+        if draw is None:
+            raise InvalidInput("--plot draws the 3-PUPS's mode shapes; draw a structure with solve --plot")
         if status != Status.CONVERGED:
             raise InvalidInput(f"no stable equilibrium to draw ({d['status']})")
-        plot.save(plot.mode_shapes(r, params.L), args.plot)
+        draw(r, args.plot)
     if args.json:
         print_json(d)
     elif status == Status.CONVERGED:
@@ -115,5 +126,5 @@ def add_modes(sub) -> None:
         "--criterion", choices=["exact", "paper"], default="exact", help="stability criterion (default exact)"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--plot", metavar="FILE", help="draw the mode shapes in 3D to FILE (png, pdf, svg)")
+    p.add_argument("--plot", metavar="FILE", help="the 3-PUPS: draw the mode shapes in 3D to FILE (png, pdf, svg)")
     p.set_defaults(run=_cmd_modes)

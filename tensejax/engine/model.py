@@ -3,8 +3,8 @@
 A :class:`Model` is a :class:`Kind` (the functions and the sizes, static: what a compiled program is traced
 from) and its ``data`` (a pytree of arrays: what the program reads at run time). The 3-PUPS has no data; a
 structure described in a file is all data (:func:`tensejax.models.nodal.model`), so that one compiled
-program serves every structure of a size. A second mechanism needs a new file under ``mechanisms/`` that
-builds one :class:`Model`.
+program serves every structure of a size. A second mechanism needs a new file under ``models/`` that
+builds one :class:`Model`, and a :class:`~tensejax.analyses.subject.Subject` for the front end (docs/engine.md).
 """
 
 from __future__ import annotations
