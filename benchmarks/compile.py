@@ -137,10 +137,10 @@ for i in range(n):
     b.spring(f"T{i}", f"T{(i + 1) % n}", stiffness=1.0, rest_length=0.3)
     b.spring(f"B{(i + 1) % n}", f"T{i}", stiffness=1.0, rest_length=0.0)
 s = b.gravity([0.0, 0.0, 0.0]).output("T0").build()
-lay = tensegrity.nodal.layout(s)
+lay = tensegrity.arrays.layout(s)
 model = tensegrity.nodal.model(lay)
 u0, q0 = np.zeros((1, 0)), np.zeros((1, model.n_q))
-params = jax.tree.map(lambda a: np.asarray(a)[None], lay.pad_params(tensegrity.nodal.params_of(s)))
+params = jax.tree.map(lambda a: np.asarray(a)[None], lay.pad_params(tensegrity.arrays.params_of(s)))
 loads = np.asarray(lay.pad_loads(s.loads))[None]
 args = (u0, params, loads, u0, q0, continuation.option_values(continuation.Options(), (1,)))
 t0 = time.perf_counter()

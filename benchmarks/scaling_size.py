@@ -88,7 +88,7 @@ def _kkt_residual(s):
     slack below l0; bars and cables |d|^2 - ell^2), its coordinate map T, and the sparsity of dF/dz."""
     import scipy.sparse as sp
 
-    from tensejax.models.nodal import node_map
+    from tensejax.models.arrays import node_map
 
     T = sp.csr_matrix(node_map(s))
     springs = [m for m in s.members if m.elastic]
@@ -144,7 +144,7 @@ def worker_scipy(kind, members, repeat):
                              xtol=1e-15, ftol=1e-15, gtol=1e-15, max_nfev=200)  # fmt: skip
 
     r, first, best = _best(solve, repeat)
-    x = s.positions + (tensegrity.nodal.node_map(s) @ r.x[:n_q]).reshape(-1, 3)
+    x = s.positions + (tensegrity.arrays.node_map(s) @ r.x[:n_q]).reshape(-1, 3)
     np.save("/tmp/scaling_size_peer.npy", x)
     return dict(first_s=first, best_s=best, status=int(r.status), residual=float(np.max(np.abs(r.fun))))
 

@@ -12,7 +12,7 @@ import pytest
 
 import tensejax as tj
 from tensejax import analyses, tensegrity
-from tensejax.models import nodal
+from tensejax.models import arrays, nodal
 from tensejax.structure import Builder
 
 import helpers
@@ -39,10 +39,10 @@ def prism(n: int = 4, *, rest: float = 0.3, bar: float = 2.1656, radius: float =
 
 def larger(bucket: nodal.Bucket) -> nodal.Bucket:
     """The next size up of every padded size of ``bucket`` (the inputs stay)."""
-    springs, constraints = nodal.cheap_step(bucket.springs + 1), nodal.size_step(bucket.constraints + 1)
+    springs, constraints = arrays.cheap_step(bucket.springs + 1), arrays.size_step(bucket.constraints + 1)
     return nodal.Bucket(
-        nodes=nodal.cheap_step(bucket.nodes + 1),
-        coordinates=nodal.size_step(bucket.coordinates + 1),
+        nodes=arrays.cheap_step(bucket.nodes + 1),
+        coordinates=arrays.size_step(bucket.coordinates + 1),
         constraints=constraints,
         springs=springs,
         members=springs + constraints,

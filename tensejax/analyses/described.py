@@ -1,5 +1,5 @@
 """A described structure as a :class:`~tensejax.analyses.subject.Subject`: its users' arguments (inputs by name,
-:class:`~tensejax.models.nodal.StructureParams`, node loads by node) checked and broadcast, for either engine (the
+:class:`~tensejax.models.arrays.StructureParams`, node loads by node) checked and broadcast, for either engine (the
 dense one, :class:`~tensejax.analyses.tensegrity.Tensegrity`; the sparse one, :class:`~tensejax.analyses.large.Large`).
 """
 
@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 
 from ..engine.batch import broadcast_leaves, broadcast_to
-from ..models import nodal
+from ..models import arrays
 from ..models.nodal import StructureParams
 from .subject import Subject
 
@@ -69,10 +69,10 @@ def node_loads(t, loads) -> jax.Array:
 
 def refuse_unbalanced(lay, loads, params: StructureParams) -> None:
     """ValueError where a structure that may move rigidly gets loads that are not self-balanced
-    (:func:`tensejax.models.nodal.unbalanced`); traced loads or parameters are not checked."""
+    (:func:`tensejax.models.arrays.unbalanced`); traced loads or parameters are not checked."""
     if any(isinstance(a, jax.core.Tracer) for a in jax.tree.leaves((loads, params.mass, params.gravity))):
         return
-    why = nodal.unbalanced(lay, loads, params.mass, params.gravity)
+    why = arrays.unbalanced(lay, loads, params.mass, params.gravity)
     if why:
         raise ValueError(why)
 

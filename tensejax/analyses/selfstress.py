@@ -4,7 +4,7 @@ Calladine's equilibrium-matrix analysis, as TsgFEM and tnsgrt report it).
 The equilibrium matrix ``A`` (n_free x b) maps the members' force densities ``q = force / length``
 (tension positive) to the external node forces that balance them, ``A q = f``: the column of member
 (i, j) holds ``B_i^T (x_i - x_j)`` in the rows of node i and ``B_j^T (x_j - x_i)`` in those of node j,
-``B_k`` the support basis of node k (:func:`tensejax.models.nodal.support_basis`: empty for a fixed
+``B_k`` the support basis of node k (:func:`tensejax.models.arrays.support_basis`: empty for a fixed
 node, the line's direction, two vectors spanning the plane, the identity for a free node). A tension
 ``q l`` pulls node i towards j with ``q (x_j - x_i)``, so ``f = A q`` is the load it balances.
 
@@ -29,7 +29,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..engine.sparse import ldl, negative_pivots
-from ..models.nodal import node_map, support_basis
+from ..models.arrays import node_map, support_basis
 from ..structures import description
 from .tensegrity import Tensegrity
 

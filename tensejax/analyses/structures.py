@@ -14,7 +14,7 @@ from ..engine.batch import DEFAULT_CHUNK, Point, map_points
 from ..engine.linalg import eigh
 from ..engine.model import Model
 from ..engine.solution import Status
-from ..models import nodal
+from ..models import arrays, nodal
 from . import large, loads, tensegrity, vibrations
 from .described import inputs_of
 from .tensegrity import Tensegrity
@@ -42,7 +42,7 @@ def allowable_forces(
     tensegrity.require_reference(t)
     loads.validate_search(criterion, f_max, resolution)
     k = t.structure.node(node)
-    if nodal.unbalanced(t.layout, np.eye(3)[:, None, :] * (np.arange(len(t.structure.node_names)) == k)[:, None], 0.0,
+    if arrays.unbalanced(t.layout, np.eye(3)[:, None, :] * (np.arange(len(t.structure.node_names)) == k)[:, None], 0.0,
                         np.zeros(3)):  # fmt: skip
         raise ValueError(
             f"structure {t.structure.name!r} may translate rigidly (its supports allow it): a force at one node is "
@@ -91,13 +91,13 @@ def _mass(model, q, u, p, rods):
 
 def _free_modes(model, centre, combos, rows, q, lam, u, p, f, rods):
     """:func:`_modes` of a structure that may move rigidly: its r rigid motions at the equilibrium (``combos`` of
-    the rigid fields about ``centre``, :func:`tensejax.models.nodal.rigid_motions`) first, omega^2 = 0 and unit
+    the rigid fields about ``centre``, :func:`tensejax.models.arrays.rigid_motions`) first, omega^2 = 0 and unit
     modal mass, then the elastic modes, M-orthogonal to them: the gauge constraints (placed by ``rows`` (C, r))
     are replaced by M-orthogonality to the rigid motions, so that the elastic frequencies are those of the free
     structure."""
     d = model.data
     M = nodal.mass_matrix(d, u, p, rods)
-    S = d.T.T @ (nodal.rigid_fields(nodal.positions(d, q), centre) @ combos)  # (n_q, r) the rigid motions in q
+    S = d.T.T @ (arrays.rigid_fields(nodal.positions(d, q), centre) @ combos)  # (n_q, r) the rigid motions in q
     ortho = (M @ S).T
     ortho = ortho / jnp.linalg.norm(ortho, axis=1, keepdims=True)
     linear = d.linear * (1.0 - jnp.sum(rows, axis=1))[:, None] + rows @ ortho
@@ -124,7 +124,7 @@ def modes(
     ``rod_masses`` (member name -> mass), members as uniform thin rods. M must be positive definite on
     the tangent space (every moving node carries mass or is carried by a massive rod): elsewhere the
     frequencies are NaN and the status INVALID_INPUT. A structure that may move rigidly
-    (:func:`tensejax.models.nodal.rigid_motions`; six motions when free-standing) has those first, with
+    (:func:`tensejax.models.arrays.rigid_motions`; six motions when free-standing) has those first, with
     omega = 0 and ``rigid`` true; its elastic modes are those of the free structure (M-orthogonal to them).
     ``count``: the lowest ``count`` modes only (default: all; on the sparse solver, :mod:`tensejax.analyses.large`,
     :data:`SPARSE_MODES`, by Lanczos, for a structure held by its supports)."""

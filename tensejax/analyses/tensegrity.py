@@ -34,7 +34,7 @@ from ..engine.kkt import actuator_force, kkt_residual, reduced_hessian_min_eig
 from ..engine.model import Model
 from ..engine.relax import relax
 from ..engine.solution import Equilibrium, Status
-from ..models import nodal
+from ..models import arrays, nodal
 from ..models.nodal import StructureParams
 from ..structures import description
 from . import large, subject
@@ -47,7 +47,7 @@ ANCHOR_SPACING = 0.0625
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Tensegrity(Described):
-    """A structure ready for analysis: its layout in its size bucket (:class:`~tensejax.models.nodal.Bucket`),
+    """A structure ready for analysis: its layout in its size bucket (:class:`~tensejax.models.arrays.Bucket`),
     its engine model (the bucket's kind and the structure's arrays, the reference equilibrium among them) and
     the reference equilibrium ``z_ref = (q, lambda)`` at the described inputs, parameters and loads, in the
     structure's own coordinates and constraints (``status`` says whether it was found). As a
@@ -57,7 +57,7 @@ class Tensegrity(Described):
     the inverse problem from the reference's output."""
 
     structure: description.Structure
-    layout: nodal.Layout
+    layout: arrays.Layout
     model: Model
     params: StructureParams
     loads: jax.Array
@@ -130,8 +130,8 @@ def _relax(model, q0, u, params, loads, scales, values):
 def prepare(s, *, options: Options | None = None, bucket=None, solver: str = "auto") -> Tensegrity | large.Large:
     """Build the nodal model of ``s`` (a :class:`~tensejax.structure.Structure`, a description dict
     or a path to a JSON file) and find its reference equilibrium from the drawing. ``bucket``: the sizes
-    to pad it to (a :class:`~tensejax.models.nodal.Bucket`; default the smallest that holds it,
-    :func:`~tensejax.models.nodal.bucket_of`): every structure of a bucket shares its compiled programs.
+    to pad it to (a :class:`~tensejax.models.arrays.Bucket`; default the smallest that holds it,
+    :func:`~tensejax.models.arrays.bucket_of`): every structure of a bucket shares its compiled programs.
     ``solver``: ``"dense"`` (the compiled, batched engine), ``"sparse"`` (:mod:`tensejax.analyses.large`: sparse
     matrices, for structures of thousands of members) or ``"auto"``: sparse where the bucket's KKT system has
     more than :data:`~tensejax.analyses.large.SPARSE_ABOVE` unknowns.
@@ -141,7 +141,7 @@ def prepare(s, *, options: Options | None = None, bucket=None, solver: str = "au
     if solver not in ("auto", "dense", "sparse"):
         raise ValueError(f"solver must be 'auto', 'dense' or 'sparse', got {solver!r}")
     if solver == "auto":
-        b = nodal.bucket_of(s) if bucket is None else nodal.Bucket(*bucket)
+        b = arrays.bucket_of(s) if bucket is None else nodal.Bucket(*bucket)
         solver = "sparse" if b.coordinates + b.constraints > large.SPARSE_ABOVE else "dense"
     if solver == "sparse":
         return large.prepare(s, options or Options())
@@ -151,8 +151,8 @@ def prepare(s, *, options: Options | None = None, bucket=None, solver: str = "au
 @functools.lru_cache(maxsize=8)
 def _prepared(text: str, opts: Options, bucket) -> Tensegrity:
     s = description.from_dict(json.loads(text))
-    lay = nodal.layout(s, bucket)
-    params, loads, u = nodal.params_of(s), jnp.asarray(s.loads, dtype=float), nodal.inputs_of(s)
+    lay = arrays.layout(s, bucket)
+    params, loads, u = arrays.params_of(s), jnp.asarray(s.loads, dtype=float), arrays.inputs_of(s)
     refuse_unbalanced(lay, loads, params)
     n, P = lay.bucket.coordinates, lay.first
     r = _relax(
@@ -270,7 +270,7 @@ def _result(t: Tensegrity, e: Equilibrium) -> Equilibrium:
     lay = t.layout
     if len(lay.gauge):
         scale = jnp.max(jnp.abs(e.member_force), axis=-1)
-        held = nodal.gauge_reaction(lay, e.lam) > GAUGE_TOLERANCE * scale
+        held = arrays.gauge_reaction(lay, e.lam) > GAUGE_TOLERANCE * scale
         e = e._replace(status=jnp.where((e.status == Status.CONVERGED) & held, Status.UNBALANCED, e.status))
     return lay.unpad(e)
 
@@ -388,7 +388,7 @@ def reactions(t: Tensegrity, e: Equilibrium, *, params: StructureParams | None =
     """The forces (..., N, 3) that the supports exert on the nodes at the equilibria ``e`` of ``solve(t, ...)``
     under the same ``params`` and ``loads``: what balances the loads, the nodes' weights and the members' forces
     at each node (zero, to the solver's tolerance, at a node that no support holds). A structure free to move
-    rigidly is held by its gauge (:func:`tensejax.models.nodal.rigid_motions`), whose reactions are zero when its
+    rigidly is held by its gauge (:func:`tensejax.models.arrays.rigid_motions`), whose reactions are zero when its
     loads are self-balanced."""
     s = t.structure
     f = node_loads(t, loads)

@@ -22,7 +22,8 @@ import scipy.sparse as sp
 
 from ..engine.solution import Status
 from ..structures.description import Structure
-from .nodal import StructureParams, inputs_of, node_map, params_of, resolve, rigid_motions, stretch
+from .arrays import StructureParams, inputs_of, node_map, params_of, rigid_motions
+from .nodal import resolve, stretch
 
 
 class Members(NamedTuple):
@@ -53,7 +54,7 @@ class Members(NamedTuple):
 @dataclasses.dataclass(frozen=True, eq=False)
 class Sparse:
     """A structure in member-by-member form: its :class:`Members` (``data``), the host's sparse coordinate map
-    ``T`` (3N, n_q), its rigid motions (``gauge``, ``combos``, as :class:`~tensejax.models.nodal.Layout`), and the
+    ``T`` (3N, n_q), its rigid motions (``gauge``, ``combos``, as :class:`~tensejax.models.arrays.Layout`), and the
     sizes."""
 
     structure: Structure

@@ -17,7 +17,7 @@ if "ipykernel" not in sys.modules:
 import matplotlib.pyplot as plt  # noqa: E402
 
 from ..engine.solution import Status
-from ..models.nodal import support_basis
+from ..models.arrays import support_basis
 from ..models.pups3 import base_nodes, tripod_apex
 
 

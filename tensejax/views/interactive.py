@@ -27,7 +27,7 @@ def structure_view(structure, equilibrium=None, *, loads=None, params=None, arro
     dashed grey, fixed nodes as black diamonds and line or plane nodes as open ones, the node loads (``loads``, as
     :func:`tensejax.tensegrity.solve` takes them; default the described ones) and the nodes' weights under gravity
     as arrows (cones; the longest ``arrow`` times the structure's size); node and member names, forces and lengths
-    on hover. ``params`` (a :class:`~tensejax.models.nodal.StructureParams`): the masses and gravity of the
+    on hover. ``params`` (a :class:`~tensejax.models.arrays.StructureParams`): the masses and gravity of the
     weights, default the described ones."""
     import plotly.graph_objects as go
 
