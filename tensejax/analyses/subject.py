@@ -48,7 +48,7 @@ class Subject:
     def starts(self, u, opts: Options, chunk: int, rule):
         """(u0, q0) per point: the continuation of a point at inputs u starts at the reference equilibrium q0
         at inputs u0. Default: u0 = ``rule`` (the user's start inputs) or u itself, q0 NaN: the model's warm
-        start at u0 (:func:`_direct`)."""
+        start at u0 (:func:`direct_point`)."""
         u0 = u if rule is None else broadcast_to(jnp.asarray(rule, dtype=float), u.shape)
         return u0, np.full(u.shape[:-1] + (self.model.n_q,), np.nan)
 
