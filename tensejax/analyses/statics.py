@@ -1,7 +1,10 @@
 """Direct and inverse static problems of the 3-PUPS (Sec. 3.1, 3.2), batched and differentiable.
 
-``solve`` and ``inverse`` accept any leading batch shape, validate what can be validated before
-tracing, and return an :class:`~tensejax.engine.solution.Equilibrium` with a status per point.
+The 3-PUPS is the :class:`~tensejax.analyses.subject.Subject` :data:`PUPS3`; ``solve``, ``inverse`` and ``track``
+(``tensejax.solve`` ...) turn the paper's arguments (actuator lengths, :class:`Params`, forces on C1..C3 and at
+the tripod apex) into its own and run the one front end (:mod:`tensejax.analyses.subject`): any leading batch
+shape, what can be validated validated before tracing, an :class:`~tensejax.engine.solution.Equilibrium` with a
+status per point.
 """
 
 from __future__ import annotations

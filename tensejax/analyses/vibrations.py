@@ -25,13 +25,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..engine.batch import DEFAULT_CHUNK, Point, broadcast_leaves, map_points
+from ..engine.batch import DEFAULT_CHUNK, Point, map_points
 from ..engine.kkt import lagrangian
 from ..engine.linalg import eigh, linear_solve, tangent_basis
 from ..engine.model import Model
 from ..engine.solution import Equilibrium, Status
 from ..models import pups3
-from ..models.pups3 import Loads, Params
+from ..models.pups3 import Params
 from .slices import pose_slice
 from .statics import PUPS3, solve
 
@@ -199,13 +199,7 @@ def modes_at(e: Equilibrium, params: Params = Params(), *, forces=None, tripod=N
     potential is curved) with a ``payload`` mass at the apex; the payload's weight must be part of
     ``tripod`` (:func:`modes` adds it)."""
     validate_mass(params, payload)
-    shape = jnp.shape(e.status)
-    params = broadcast_leaves(Params(*(jnp.asarray(v, dtype=float) for v in params)), shape, 0)
-    loads = Loads(
-        jnp.zeros((3, 3)) if forces is None else jnp.asarray(forces, dtype=float),
-        jnp.zeros(3) if tripod is None else jnp.asarray(tripod, dtype=float),
-    )
-    loads = broadcast_leaves(loads, shape, Loads(2, 1))
+    _, params, loads, shape = PUPS3.arguments(e.rho, params, (forces, tripod))
     payload = jnp.broadcast_to(jnp.asarray(payload, dtype=float), shape)
     w2, shapes = frequencies(PUPS3, _pups3_mass, e, params, loads, payload, shape, chunk)
     massive = jnp.all(jnp.isfinite(w2), axis=-1) | (e.status != Status.CONVERGED)
