@@ -141,7 +141,7 @@ def prepare(s, *, options: Options | None = None, bucket=None, solver: str = "au
     if solver not in ("auto", "dense", "sparse"):
         raise ValueError(f"solver must be 'auto', 'dense' or 'sparse', got {solver!r}")
     if solver == "auto":
-        b = arrays.bucket_of(s) if bucket is None else nodal.Bucket(*bucket)
+        b = arrays.bucket_of(s) if bucket is None else arrays.Bucket(*bucket)
         solver = "sparse" if b.coordinates + b.constraints > large.SPARSE_ABOVE else "dense"
     if solver == "sparse":
         return large.prepare(s, options or Options())
